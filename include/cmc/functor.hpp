@@ -1,0 +1,197 @@
+// cmc/functor.hpp: what a constraint or cost functor looks like, and how cmc evaluates it
+// (values in double, Jacobians by forward-mode automatic differentiation).
+//
+// A functor is a struct with its sizes on it and one templated call operator:
+//
+//   struct UnitSphere {                       // h(x) = |x|^2 - 1
+//     static constexpr int kInputSize = 3;    // length of x (or cmc::Dynamic, see below)
+//     static constexpr int kOutputSize = 1;   // length of the output
+//     template <class T>
+//     bool operator()(const cmc::Vector<3, T>& x, cmc::Vector<1, T>& out) const {
+//       out[0] = x.squaredNorm() - 1.0;
+//       return true;                          // false: "cannot evaluate here"
+//     }
+//   };
+//
+//   cmc::Vector<1> y;  cmc::Matrix<1, 3> J_y_x;
+//   cmc::EvalStatus s = cmc::EvaluateJacobian(UnitSphere{}, x, &y, &J_y_x);
+//
+// Invariants:
+//  1. The output is written in full; entries left unwritten are NaN and reported as kNonFinite.
+//  2. A false return or a NaN/Inf anywhere in the output or the Jacobian becomes an EvalStatus,
+//     never an exception or a silent value.
+//  3. Jacobians are row-major in meaning: J(i, j) = d out_i / d x_j (Out x In).
+// Run-time sizes: declare kInputSize and/or kOutputSize = cmc::Dynamic and add the member
+// functions `int input_size() const` / `int output_size() const`; the call operator then takes
+// cmc::Vector<cmc::Dynamic, T>. cmc::AsDynamic(f) turns any fixed-size functor into such a one.
+// Common mistake: writing `std::sqrt(x[0])` inside the operator; that does not accept a Jet.
+// Write `using std::sqrt; sqrt(x[0])` instead.
+#pragma once
+
+#include <type_traits>
+#include <utility>
+
+#include "cmc/autodiff.hpp"
+#include "cmc/types.hpp"
+
+namespace cmc {
+
+/// Outcome of evaluating a functor.
+enum class EvalStatus {
+  kOk,             // the functor returned true and every output (and derivative) is finite
+  kFunctorFailed,  // the functor returned false
+  kNonFinite,      // some output or derivative is NaN or Inf
+  kWrongSize,      // a run-time size (input_size(), output_size()) disagrees with the data
+};
+
+inline const char* ToString(EvalStatus s) {
+  switch (s) {
+    case EvalStatus::kOk: return "ok";
+    case EvalStatus::kFunctorFailed: return "functor returned false";
+    case EvalStatus::kNonFinite: return "functor produced NaN or Inf";
+    case EvalStatus::kWrongSize: return "functor size does not match its input or output";
+  }
+  return "unknown";
+}
+
+namespace internal {
+
+template <class F, class = void>
+struct HasInputSize : std::false_type {};
+template <class F>
+struct HasInputSize<F, std::void_t<decltype(F::kInputSize)>> : std::true_type {};
+template <class F, class = void>
+struct HasOutputSize : std::false_type {};
+template <class F>
+struct HasOutputSize<F, std::void_t<decltype(F::kOutputSize)>> : std::true_type {};
+
+template <class F, class T, int In, int Out>
+using CallResult = decltype(std::declval<const F&>()(std::declval<const Vector<In, T>&>(),
+                                                      std::declval<Vector<Out, T>&>()));
+template <class F, class T, int In, int Out, class = void>
+struct IsCallableWith : std::false_type {};
+template <class F, class T, int In, int Out>
+struct IsCallableWith<F, T, In, Out, std::void_t<CallResult<F, T, In, Out>>>
+    : std::is_convertible<CallResult<F, T, In, Out>, bool> {};
+
+}  // namespace internal
+
+/// Compile-time facts about a functor type, with the checks that give `cmc:` messages.
+template <class F>
+struct FunctorTraits {
+  static_assert(internal::HasInputSize<F>::value,
+                "cmc: a functor must declare `static constexpr int kInputSize = <length of x>;` "
+                "(or cmc::Dynamic plus `int input_size() const`)");
+  static_assert(internal::HasOutputSize<F>::value,
+                "cmc: a functor must declare `static constexpr int kOutputSize = <length of its "
+                "output>;` (or cmc::Dynamic plus `int output_size() const`)");
+  static constexpr int kInputSize = F::kInputSize;
+  static constexpr int kOutputSize = F::kOutputSize;
+  static_assert(kInputSize == Dynamic || kInputSize > 0,
+                "cmc: kInputSize must be positive or cmc::Dynamic");
+  static_assert(kOutputSize == Dynamic || kOutputSize >= 0,
+                "cmc: kOutputSize must be non-negative or cmc::Dynamic");
+  static_assert(internal::IsCallableWith<F, double, kInputSize, kOutputSize>::value,
+                "cmc: the functor needs `template <class T> bool operator()(const "
+                "cmc::Vector<kInputSize, T>& x, cmc::Vector<kOutputSize, T>& out) const`; check "
+                "the sizes in the signature, the const qualifier and the bool return type");
+  static_assert(internal::IsCallableWith<F, Jet<kInputSize>, kInputSize, kOutputSize>::value,
+                "cmc: the call operator must be a template on the scalar type T (cmc "
+                "differentiates it with T = cmc::Jet<N>); use `using std::sin; sin(x)` rather "
+                "than std::sin(x) inside it");
+};
+
+template <class F>
+int InputSize(const F& f) {
+  if constexpr (FunctorTraits<F>::kInputSize == Dynamic) {
+    return f.input_size();
+  } else {
+    (void)f;
+    return F::kInputSize;
+  }
+}
+
+template <class F>
+int OutputSize(const F& f) {
+  if constexpr (FunctorTraits<F>::kOutputSize == Dynamic) {
+    return f.output_size();
+  } else {
+    (void)f;
+    return F::kOutputSize;
+  }
+}
+
+/// y = f(x) in double.
+template <class F>
+EvalStatus Evaluate(const F& f, const Vector<FunctorTraits<F>::kInputSize>& x,
+                    Vector<FunctorTraits<F>::kOutputSize>* y) {
+  if (x.size() != InputSize(f)) return EvalStatus::kWrongSize;
+  y->setConstant(OutputSize(f), std::numeric_limits<double>::quiet_NaN());
+  if (!f(x, *y)) return EvalStatus::kFunctorFailed;
+  if (y->size() != OutputSize(f)) return EvalStatus::kWrongSize;
+  return y->allFinite() ? EvalStatus::kOk : EvalStatus::kNonFinite;
+}
+
+/// y = f(x) and J_y_x = df/dx (Out x In) by forward-mode AD with In derivatives per scalar.
+template <class F>
+EvalStatus EvaluateJacobian(const F& f, const Vector<FunctorTraits<F>::kInputSize>& x,
+                            Vector<FunctorTraits<F>::kOutputSize>* y,
+                            Matrix<FunctorTraits<F>::kOutputSize, FunctorTraits<F>::kInputSize>*
+                                J_y_x) {
+  constexpr int In = FunctorTraits<F>::kInputSize;
+  constexpr int Out = FunctorTraits<F>::kOutputSize;
+  using J = Jet<In>;
+  const int n = InputSize(f);
+  const int m = OutputSize(f);
+  if (x.size() != n) return EvalStatus::kWrongSize;
+  Vector<In, J> xa(n);
+  for (int i = 0; i < n; ++i) xa[i] = J(x[i], n, i);
+  Vector<Out, J> ya(m);
+  for (int i = 0; i < m; ++i) ya[i] = J(std::numeric_limits<double>::quiet_NaN());
+  if (!f(xa, ya)) return EvalStatus::kFunctorFailed;
+  if (ya.size() != m) return EvalStatus::kWrongSize;
+  y->resize(m);
+  J_y_x->resize(m, n);
+  for (int i = 0; i < m; ++i) {
+    (*y)[i] = ya[i].value();
+    // A constant output carries an empty derivative vector under the Dynamic Jet.
+    if (ya[i].derivatives().size() == n) {
+      J_y_x->row(i) = ya[i].derivatives().transpose();
+    } else if (ya[i].derivatives().size() == 0) {
+      J_y_x->row(i).setZero();
+    } else {
+      return EvalStatus::kWrongSize;
+    }
+  }
+  if (!y->allFinite() || !J_y_x->allFinite()) return EvalStatus::kNonFinite;
+  return EvalStatus::kOk;
+}
+
+/// Wraps a fixed-size functor so that it presents run-time sizes (kInputSize = kOutputSize =
+/// Dynamic). Used for Dynamic-size blocks and for the Dynamic twins in the benchmarks.
+template <class F>
+struct DynamicFunctor {
+  static constexpr int kInputSize = Dynamic;
+  static constexpr int kOutputSize = Dynamic;
+  F functor;
+  int input_size() const { return InputSize(functor); }
+  int output_size() const { return OutputSize(functor); }
+  template <class T>
+  bool operator()(const Vector<Dynamic, T>& x, Vector<Dynamic, T>& out) const {
+    constexpr int In = F::kInputSize;
+    constexpr int Out = F::kOutputSize;
+    if (x.size() != input_size()) return false;
+    Vector<In, T> xf = x;
+    Vector<Out, T> yf(output_size());
+    const bool ok = functor(xf, yf);
+    out = yf;
+    return ok;
+  }
+};
+
+template <class F>
+DynamicFunctor<F> AsDynamic(F f) {
+  return DynamicFunctor<F>{std::move(f)};
+}
+
+}  // namespace cmc

@@ -1,0 +1,209 @@
+// cmc/gradient_descent.hpp: Riemannian gradient descent on a CMC or a product of CMCs
+// (Algorithm 1 of the paper) with Armijo backtracking along the retraction.
+//
+//   cmc::GradientDescent<> solver;                   // Newton-projection retraction
+//   solver.options.gradient_tolerance = 1e-10;
+//   cmc::Summary s = solver.Solve(half_sphere, Energy{}, &x, cmc::PrintProgress{std::cout});
+//
+// Each iteration, at the feasible point x:
+//   a) grad f by AD, the differential d = B^T grad f                           (eq. 9)
+//   b) per factor, theta = argmin_{theta in Omega} |theta + d|^2: the steepest feasible
+//      descent direction (eq. 10 applied to -d; the paper's formula projects +d, which for a
+//      cone is not the negative of this and is not a descent direction in general)
+//   c) step alpha: the largest alpha_0 2^-k with f(R_x(alpha B theta)) <= f(x) - c alpha |theta|^2
+//      (|theta|^2 = -d . theta by the Moreau decomposition). alpha_0 is the Barzilai-Borwein
+//      step s.s / s.y from the last two iterates (s = x_k - x_k-1, y = the change of B B^T grad f)
+//      when that is positive, else the last accepted step times `grow`: a fixed alpha_0 makes
+//      plain Armijo oscillate on curved boundaries (alpha = 2 / curvature is accepted forever)
+//   d) x <- R_x(alpha B theta) per factor                                     (eq. 12)
+// The retraction policy is a template parameter (cmc/retraction.hpp).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "cmc/callbacks.hpp"
+#include "cmc/cost.hpp"
+#include "cmc/internal/driver_common.hpp"
+#include "cmc/newton_projection.hpp"
+#include "cmc/solver_summary.hpp"
+#include "cmc/tolerances.hpp"
+
+namespace cmc {
+
+template <class Retraction = NewtonProjection>
+class GradientDescent {
+ public:
+  struct Options {
+    int max_iterations = 1000;
+    double gradient_tolerance = 1e-9;    // on |Proj_Omega(-B^T grad f)|
+    double function_tolerance = 1e-15;   // relative decrease of f on an accepted step
+    double initial_step_size = 1.0;      // alpha_0 of the first iteration
+    double max_step_size = 1e6;
+    double armijo = 1e-4;                // c in the sufficient-decrease test
+    double backtrack = 0.5;              // alpha <- backtrack * alpha on a rejected trial
+    double grow = 2.0;                   // alpha_0 = grow * last alpha when BB is not usable
+    bool spectral_step = true;           // Barzilai-Borwein alpha_0
+    int max_backtracks = 50;
+    Tolerances tolerances;               // feasibility / active / rank (shared with retraction)
+
+    bool IsValid(std::string* why = nullptr) const {
+      auto fail = [&](const char* m) {
+        if (why != nullptr) *why = m;
+        return false;
+      };
+      if (max_iterations < 0) return fail("max_iterations must be >= 0");
+      if (!(gradient_tolerance >= 0.0)) return fail("gradient_tolerance must be >= 0");
+      if (!(function_tolerance >= 0.0)) return fail("function_tolerance must be >= 0");
+      if (!(initial_step_size > 0.0 && initial_step_size <= max_step_size))
+        return fail("need 0 < initial_step_size <= max_step_size");
+      if (!(armijo > 0.0 && armijo < 1.0)) return fail("armijo must be in (0, 1)");
+      if (!(backtrack > 0.0 && backtrack < 1.0)) return fail("backtrack must be in (0, 1)");
+      if (!(grow >= 1.0)) return fail("grow must be >= 1");
+      if (max_backtracks < 1) return fail("max_backtracks must be >= 1");
+      return tolerances.IsValid(why);
+    }
+  };
+
+  Options options;
+  Retraction retraction;
+
+  GradientDescent() = default;
+  explicit GradientDescent(const Options& o, Retraction r = Retraction{})
+      : options(o), retraction(std::move(r)) {}
+
+  template <class M, class Cost, class... Callbacks>
+  Summary Solve(const M& manifold, const Cost& cost, typename M::Point* x,
+                Callbacks&&... callbacks) const {
+    using Point = typename M::Point;
+    using Tangent = typename M::Tangent;
+    internal::Stopwatch clock;
+    Summary summary;
+    summary.solver = "gradient-descent";
+    std::string why;
+    if (!options.IsValid(&why)) {
+      summary.termination = TerminationType::kInvalidInput;
+      summary.message = why;
+      return summary;
+    }
+    if (!internal::PrepareStart(manifold, cost, retraction, options.tolerances, x, &summary,
+                                clock)) {
+      summary.total_time_s = clock.seconds();
+      return summary;
+    }
+
+    typename M::Frame frame{};
+    double f = 0.0;
+    Point grad;
+    Tangent theta;
+    Point tangent_grad;  // B B^T grad f, for the Barzilai-Borwein step
+    int num_active = 0;
+    // Linearizes at *x: frame, f, grad, theta; false on failure (summary filled in).
+    auto linearize = [&]() {
+      if (internal::FrameFailed(manifold.Linearize(*x, options.tolerances, &frame), &summary))
+        return false;
+      ++summary.gradient_evaluations;
+      if (EvaluateCostGradient(cost, *x, &f, &grad) != EvalStatus::kOk) {
+        summary.termination = TerminationType::kEvaluationFailed;
+        summary.message = "the cost returned false or NaN/Inf";
+        return false;
+      }
+      const Tangent d = manifold.ToTangent(frame, grad);
+      tangent_grad = manifold.ToAmbient(frame, d);
+      const QpInfo qp = manifold.ProjectOntoCone(&frame, Tangent(-d), &theta);
+      if (qp.status != QpStatus::kSolved) {
+        summary.termination = TerminationType::kQpFailed;
+        summary.message = std::string("cone projection: ") + ToString(qp.status);
+        return false;
+      }
+      summary.active_set.clear();
+      manifold.AppendActiveSet(frame, 0, &summary.active_set);
+      num_active = static_cast<int>(summary.active_set.size());
+      return true;
+    };
+
+    auto finish = [&](TerminationType t) {
+      summary.termination = t;
+      summary.final_cost = f;
+      summary.gradient_norm = theta.norm();
+      summary.total_time_s = clock.seconds();
+      return summary;
+    };
+
+    if (!linearize()) {
+      summary.total_time_s = clock.seconds();
+      return summary;
+    }
+    summary.initial_cost = f;
+    IterationSummary row;
+    row.cost = f;
+    row.gradient_norm = theta.norm();
+    row.num_active = num_active;
+    row.max_violation = summary.max_violation;
+    row.time_s = clock.seconds();
+    if (!internal::InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
+
+    double alpha = options.initial_step_size;
+    Point y;
+    for (int k = 1;; ++k) {
+      const double gnorm = theta.norm();
+      if (gnorm <= options.gradient_tolerance) return finish(TerminationType::kConvergence);
+      if (k > options.max_iterations) return finish(TerminationType::kMaxIterations);
+
+      const double slope = -gnorm * gnorm;
+      bool accepted = false;
+      double f_new = f;
+      int inner = 0;
+      RetractionResult r;
+      for (int b = 0; b < options.max_backtracks && !accepted; ++b, alpha *= options.backtrack) {
+        const Tangent step = alpha * theta;
+        const Point v = manifold.ToAmbient(frame, step);
+        r = manifold.Retract(retraction, frame, v, &y);
+        ++summary.retractions;
+        inner += r.iterations;
+        if (!r.ok()) {
+          ++summary.failed_retractions;
+          continue;
+        }
+        ++summary.cost_evaluations;
+        if (EvaluateCost(cost, y, &f_new) != EvalStatus::kOk) continue;
+        accepted = f_new <= f + options.armijo * alpha * slope;
+        if (accepted) break;
+      }
+      if (!accepted) return finish(TerminationType::kLineSearchFailed);
+
+      row = IterationSummary{};
+      row.iteration = k;
+      row.step_norm = (y - *x).norm();
+      row.step_size = alpha;
+      row.retraction_iterations = inner;
+      row.max_violation = r.violation;
+      summary.max_violation = std::max(summary.max_violation, r.violation);
+      const double f_old = f;
+      const Point s_k = y - *x;
+      const Point old_grad = tangent_grad;
+      *x = y;
+      summary.iterations = k;
+      if (!linearize()) {
+        summary.final_cost = f_new;
+        summary.total_time_s = clock.seconds();
+        return summary;
+      }
+      const double sy = s_k.dot(tangent_grad - old_grad);
+      alpha = options.spectral_step && sy > 0.0 ? s_k.squaredNorm() / sy : alpha * options.grow;
+      alpha = std::min(alpha, options.max_step_size);
+      row.cost = f;
+      row.cost_change = f_old - f;
+      row.gradient_norm = theta.norm();
+      row.num_active = num_active;
+      row.time_s = clock.seconds();
+      if (!internal::InvokeCallbacks(row, *x, callbacks...))
+        return finish(TerminationType::kUserStop);
+      if (std::abs(f_old - f) <= options.function_tolerance * std::max(1.0, std::abs(f_old)))
+        return finish(TerminationType::kFunctionTolerance);
+    }
+  }
+};
+
+}  // namespace cmc

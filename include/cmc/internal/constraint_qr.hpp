@@ -1,0 +1,91 @@
+// cmc/internal/constraint_qr.hpp: one Householder QR of stacked constraint gradients
+// A = [grad c_1, ..., grad c_k] (N x k), reused for the tangent basis, min-norm corrections and
+// multiplier estimates, so that each CMC type instantiates a single QR.
+#pragma once
+
+#include <cmath>
+
+#include <Eigen/Core>
+#include <Eigen/Householder>
+#include <Eigen/QR>
+
+#include "cmc/types.hpp"
+
+namespace cmc::internal {
+
+template <int N, int MaxK>
+class ConstraintQr {
+ public:
+  using Stack = MatrixMax<N, Dynamic, N, MaxK>;
+  using Coeffs = BoundedVector<MaxK>;
+
+  /// Factorizes A. Column j counts as dependent when its component orthogonal to the span of
+  /// the columns before it is at most rank_tol * |A_j| (or j >= N).
+  void Compute(const Stack& A, double rank_tol) {
+    rows_ = static_cast<int>(A.rows());
+    cols_ = static_cast<int>(A.cols());
+    first_dependent_ = -1;
+    if (cols_ == 0) return;
+    qr_.compute(A);
+    const auto& R = qr_.matrixQR();
+    for (int j = 0; j < cols_; ++j) {
+      const double rjj = j < rows_ ? std::abs(R(j, j)) : 0.0;
+      if (j >= rows_ || !(rjj > rank_tol * A.col(j).norm())) {
+        first_dependent_ = j;
+        break;
+      }
+    }
+  }
+
+  int cols() const { return cols_; }
+  /// Index of the first dependent column, or -1 when A has full column rank.
+  int first_dependent() const { return first_dependent_; }
+  bool full_rank() const { return first_dependent_ < 0; }
+
+  /// Orthonormal basis of the complement of the span of the first k columns (N x (N - k)).
+  template <int Cols>
+  void NullSpace(int k, Matrix<N, Cols>* basis) const {
+    const int n = rows_ - k;
+    if (cols_ == 0) {
+      basis->setIdentity(rows_, n);
+      return;
+    }
+    Matrix<N, Cols> E = Matrix<N, Cols>::Zero(rows_, n);
+    E.bottomRows(n).setIdentity();
+    // Only the first k reflections matter for this complement; applying all cols_ of them
+    // would rotate within it, which is harmless but wastes work.
+    *basis = qr_.householderQ().setLength(k) * E;
+  }
+
+  /// d = argmin |d| s.t. A^T d = rhs, for A of full column rank (the min-norm Newton step).
+  Vector<N> MinNormSolve(const Coeffs& rhs) const {
+    Vector<N> d = Vector<N>::Zero(rows_);
+    if (cols_ == 0) return d;
+    d.head(cols_) = qr_.matrixQR()
+                        .topLeftCorner(cols_, cols_)
+                        .template triangularView<Eigen::Upper>()
+                        .transpose()
+                        .solve(rhs);
+    return qr_.householderQ() * d;
+  }
+
+  /// c = argmin |A c - s| (least-squares multipliers), for A of full column rank.
+  Coeffs LeastSquares(const Vector<N>& s) const {
+    Coeffs c(cols_);
+    if (cols_ == 0) return c;
+    const Vector<N> qts = qr_.householderQ().adjoint() * s;
+    c = qr_.matrixQR()
+            .topLeftCorner(cols_, cols_)
+            .template triangularView<Eigen::Upper>()
+            .solve(qts.head(cols_));
+    return c;
+  }
+
+ private:
+  Eigen::HouseholderQR<Stack> qr_;
+  int rows_ = 0;
+  int cols_ = 0;
+  int first_dependent_ = -1;
+};
+
+}  // namespace cmc::internal

@@ -1,0 +1,83 @@
+// cmc/internal/driver_common.hpp: the steps every driver shares: input checks, the feasible
+// start (projection of x0 onto M, timed), the CMC at the current point with the cost gradient,
+// and the summary bookkeeping.
+#pragma once
+
+#include <chrono>
+#include <string>
+#include <vector>
+
+#include "cmc/cost.hpp"
+#include "cmc/retraction.hpp"
+#include "cmc/solver_summary.hpp"
+#include "cmc/tangent_space.hpp"
+#include "cmc/tolerances.hpp"
+
+namespace cmc::internal {
+
+class Stopwatch {
+ public:
+  Stopwatch() : start_(std::chrono::steady_clock::now()) {}
+  double seconds() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  }
+
+ private:
+  std::chrono::steady_clock::time_point start_;
+};
+
+// Checks sizes and projects x onto M when it is infeasible. Returns false with the summary
+// filled in when the solve cannot start.
+template <class M, class Cost, class Policy>
+bool PrepareStart(const M& manifold, const Cost&, const Policy& policy, const Tolerances& tol,
+                  typename M::Point* x, Summary* summary, const Stopwatch& clock) {
+  static_assert(kCostInputSize<Cost> == M::kAmbientSize || kCostInputSize<Cost> == Dynamic ||
+                    M::kAmbientSize == Dynamic,
+                "cmc: the cost's kInputSize must equal the manifold's ambient size "
+                "(M::kAmbientSize), the length of the whole (product) point");
+  std::string why;
+  if (!tol.IsValid(&why) || !manifold.IsValid(&why)) {
+    summary->termination = TerminationType::kInvalidInput;
+    summary->message = why;
+    return false;
+  }
+  if (x->size() != manifold.ambient_size()) {
+    summary->termination = TerminationType::kInvalidInput;
+    summary->message = "cmc: x has " + std::to_string(x->size()) +
+                       " entries but the manifold's ambient size is " +
+                       std::to_string(manifold.ambient_size());
+    return false;
+  }
+  summary->tangent_dimension = manifold.tangent_size();
+  const double v0 = manifold.MaxViolation(*x);
+  summary->start_violation = v0;
+  if (v0 > tol.feasibility) {
+    typename M::Point y = *x;
+    const RetractionResult r = manifold.Project(policy, *x, &y);
+    summary->projection_time_s = clock.seconds();
+    if (!r.ok()) {
+      summary->termination = TerminationType::kInfeasibleStart;
+      summary->message = std::string("projection of x0 onto M failed: ") + ToString(r.status) +
+                         " (violation " + std::to_string(r.violation) + ")";
+      return false;
+    }
+    *x = y;
+    summary->start_projected = true;
+    summary->max_violation = r.violation;
+  } else {
+    summary->max_violation = v0;
+  }
+  summary->feasible_point = true;
+  return true;
+}
+
+// Maps a frame status to the termination it causes (kConvergence = no problem).
+inline bool FrameFailed(FrameStatus s, Summary* summary) {
+  if (IsUsable(s)) return false;
+  summary->termination = s == FrameStatus::kEvaluationFailed ? TerminationType::kEvaluationFailed
+                                                             : TerminationType::kRankDeficient;
+  summary->message = ToString(s);
+  return true;
+}
+
+}  // namespace cmc::internal

@@ -1,0 +1,272 @@
+// cmc/manifold.hpp: a constraint manifold with corners, M = {x : h(x) = 0, g(x) >= 0} (eq. 2),
+// built at compile time from equality and inequality functors.
+//
+//   struct UnitSphere { ... };   // h(x) = |x|^2 - 1   (see cmc/functor.hpp for the form)
+//   struct Upper { ... };        // g(x) = x_z >= 0
+//   cmc::Cmc half_sphere{cmc::Equalities{UnitSphere{}}, cmc::Inequalities{Upper{}}};
+//   static_assert(decltype(half_sphere)::kTangentSize == 2);
+//
+// Every functor of one Cmc takes the whole point x (all kInputSize agree); their outputs are
+// stacked in the order given: h = [h_1; h_2; ...], g = [g_1; g_2; ...].
+// A Cmc is also the one-factor case of the manifold interface the drivers use (Linearize,
+// ToAmbient, ToTangent, ProjectOntoCone, Retract, Project); cmc/product.hpp composes it.
+#pragma once
+
+#include <cmath>
+#include <limits>
+#include <string>
+#include <tuple>
+#include <utility>
+
+#include "cmc/functor.hpp"
+#include "cmc/qp.hpp"
+#include "cmc/retraction.hpp"
+#include "cmc/tangent_space.hpp"
+#include "cmc/tolerances.hpp"
+#include "cmc/types.hpp"
+
+namespace cmc {
+
+/// The equality functors of a Cmc: h_k(x) = 0.
+template <class... Fs>
+struct Equalities {
+  std::tuple<Fs...> functors;
+  Equalities() = default;
+  explicit Equalities(Fs... fs) : functors(std::move(fs)...) {}
+};
+
+/// The inequality functors of a Cmc: g_l(x) >= 0.
+template <class... Gs>
+struct Inequalities {
+  std::tuple<Gs...> functors;
+  Inequalities() = default;
+  explicit Inequalities(Gs... gs) : functors(std::move(gs)...) {}
+};
+
+namespace internal {
+
+template <class... Fs>
+constexpr int SumOutputSizes() {
+  int total = 0;
+  bool dynamic = false;
+  ((FunctorTraits<Fs>::kOutputSize == Dynamic ? (dynamic = true)
+                                               : (total += FunctorTraits<Fs>::kOutputSize, false)),
+   ...);
+  return dynamic ? Dynamic : total;
+}
+
+template <class... Fs>
+constexpr int CommonInputSize() {
+  int size = 0;  // 0: no functor seen yet
+  bool agree = true;
+  ((size == 0 ? (size = FunctorTraits<Fs>::kInputSize, true)
+              : (agree = agree && size == FunctorTraits<Fs>::kInputSize)),
+   ...);
+  return agree ? size : -1;
+}
+
+template <class Tuple, class Fn, std::size_t... I>
+void ForEachInTuple(Tuple& t, Fn&& fn, std::index_sequence<I...>) {
+  (fn(std::get<I>(t)), ...);
+}
+template <class... Ts, class Fn>
+void ForEachInTuple(const std::tuple<Ts...>& t, Fn&& fn) {
+  ForEachInTuple(t, fn, std::index_sequence_for<Ts...>{});
+}
+
+// Evaluates each functor of `fs` into its rows of y (and of J when given).
+template <class Tuple, class X, class Y, class Jac>
+EvalStatus EvaluateStack(const Tuple& fs, const X& x, Y* y, Jac* J, int rows) {
+  y->resize(rows);
+  if (J != nullptr) J->resize(rows, x.size());
+  EvalStatus status = EvalStatus::kOk;
+  int offset = 0;
+  ForEachInTuple(fs, [&](const auto& f) {
+    using F = std::decay_t<decltype(f)>;
+    constexpr int Out = FunctorTraits<F>::kOutputSize;
+    constexpr int In = FunctorTraits<F>::kInputSize;
+    if (status != EvalStatus::kOk) return;
+    const int m = OutputSize(f);
+    Vector<Out> yi;
+    if (J == nullptr) {
+      status = Evaluate(f, x, &yi);
+    } else {
+      Matrix<Out, In> Ji;
+      status = EvaluateJacobian(f, x, &yi, &Ji);
+      if (status == EvalStatus::kOk) J->middleRows(offset, m) = Ji;
+    }
+    if (status == EvalStatus::kOk) y->segment(offset, m) = yi;
+    offset += m;
+  });
+  return status;
+}
+
+}  // namespace internal
+
+template <class Eqs, class Ineqs = Inequalities<>>
+class Cmc;
+
+template <class... Fs, class... Gs>
+class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
+  static_assert(sizeof...(Fs) + sizeof...(Gs) > 0,
+                "cmc: a Cmc needs at least one functor; for an unconstrained block use "
+                "cmc::Euclidean<N> (cmc/product.hpp)");
+  static constexpr int kCommon = internal::CommonInputSize<Fs..., Gs...>();
+  static_assert(kCommon != -1,
+                "cmc: every functor of one Cmc takes the whole point x, so their kInputSize must "
+                "all be equal (make them all cmc::Dynamic to decide at run time)");
+
+ public:
+  static constexpr int kAmbientSize = kCommon;
+  static constexpr int kNumEqualities = internal::SumOutputSizes<Fs...>();
+  static constexpr int kNumInequalities = internal::SumOutputSizes<Gs...>();
+  static constexpr int kTangentSize = internal::SizeSub(kAmbientSize, kNumEqualities);
+  static_assert(kTangentSize == Dynamic || kTangentSize >= 0,
+                "cmc: more equality outputs than variables: the manifold would be empty or "
+                "rank-deficient (eq. 5)");
+
+  using Point = Vector<kAmbientSize>;
+  using Tangent = Vector<kTangentSize>;
+  using Frame = TangentSpace<Cmc>;
+  using EqualityValues = Vector<kNumEqualities>;
+  using InequalityValues = Vector<kNumInequalities>;
+  using EqualityJacobian = Matrix<kNumEqualities, kAmbientSize>;
+  using InequalityJacobian = Matrix<kNumInequalities, kAmbientSize>;
+
+  Cmc() { CountRows(); }
+  Cmc(Equalities<Fs...> eqs, Inequalities<Gs...> ineqs)
+      : equalities_(std::move(eqs.functors)), inequalities_(std::move(ineqs.functors)) {
+    CountRows();
+  }
+  explicit Cmc(Equalities<Fs...> eqs) : Cmc(std::move(eqs), Inequalities<Gs...>{}) {}
+  explicit Cmc(Inequalities<Gs...> ineqs) : Cmc(Equalities<Fs...>{}, std::move(ineqs)) {}
+
+  int ambient_size() const { return ambient_size_; }
+  int num_equalities() const { return num_equalities_; }
+  int num_inequalities() const { return num_inequalities_; }
+  int tangent_size() const { return ambient_size_ - num_equalities_; }
+  static constexpr int num_factors() { return 1; }
+
+  /// False (with the reason) when run-time sizes disagree; drivers check this first.
+  bool IsValid(std::string* why = nullptr) const {
+    if (!consistent_ || ambient_size_ <= 0) {
+      if (why != nullptr) *why = "cmc: the functors of a Cmc report different input sizes";
+      return false;
+    }
+    if (num_equalities_ > ambient_size_) {
+      if (why != nullptr) *why = "cmc: more equalities than variables";
+      return false;
+    }
+    return true;
+  }
+
+  EvalStatus Evaluate(const Point& x, EqualityValues* h, InequalityValues* g) const {
+    if (x.size() != ambient_size_) return EvalStatus::kWrongSize;
+    const EvalStatus s = internal::EvaluateStack(equalities_, x, h,
+                                                 static_cast<EqualityJacobian*>(nullptr),
+                                                 num_equalities_);
+    if (s != EvalStatus::kOk) return s;
+    return internal::EvaluateStack(inequalities_, x, g, static_cast<InequalityJacobian*>(nullptr),
+                                   num_inequalities_);
+  }
+
+  EvalStatus EvaluateJacobians(const Point& x, EqualityValues* h, InequalityValues* g,
+                               EqualityJacobian* J_h_x, InequalityJacobian* J_g_x) const {
+    if (x.size() != ambient_size_) return EvalStatus::kWrongSize;
+    const EvalStatus s = internal::EvaluateStack(equalities_, x, h, J_h_x, num_equalities_);
+    if (s != EvalStatus::kOk) return s;
+    return internal::EvaluateStack(inequalities_, x, g, J_g_x, num_inequalities_);
+  }
+
+  /// max(|h|_inf, max(-g, 0)); +inf when the functors cannot be evaluated at x.
+  double MaxViolation(const Point& x) const {
+    EqualityValues h;
+    InequalityValues g;
+    if (Evaluate(x, &h, &g) != EvalStatus::kOk) return std::numeric_limits<double>::infinity();
+    return Violation(h, g);
+  }
+
+  static double Violation(const EqualityValues& h, const InequalityValues& g) {
+    double v = 0.0;
+    if (h.size() > 0) v = h.cwiseAbs().maxCoeff();
+    if (g.size() > 0) v = std::max(v, -g.minCoeff());
+    return v;
+  }
+
+  // ---- the manifold interface (shared with Product and Power) ----
+
+  /// The CMC at x (eq. 3-8). Keeps the cone warm start already in *frame.
+  FrameStatus Linearize(const Point& x, const Tolerances& tol, Frame* frame) const {
+    return ComputeTangentSpace(*this, x, tol, frame);
+  }
+
+  /// v = B theta.
+  Point ToAmbient(const Frame& frame, const Tangent& theta) const { return frame.basis * theta; }
+
+  /// B^T grad f (eq. 9): the differential in tangent coordinates.
+  Tangent ToTangent(const Frame& frame, const Point& ambient) const {
+    return frame.basis.transpose() * ambient;
+  }
+
+  /// theta = argmin_{theta in Omega} |theta - d|^2 (eq. 10 with d = -B^T grad f gives the
+  /// steepest feasible descent direction). Updates the frame's warm start.
+  QpInfo ProjectOntoCone(Frame* frame, const Tangent& d, Tangent* theta) const {
+    if (frame->active.size() == 0) {
+      *theta = d;
+      return QpInfo{};
+    }
+    return cmc::ProjectOntoCone(frame->cone, d, theta, &frame->cone_working_set);
+  }
+
+  /// Appends the indices of the active inequalities, offset by `offset`.
+  template <class Out>
+  void AppendActiveSet(const Frame& frame, int offset, Out* out) const {
+    for (int k = 0; k < frame.active.size(); ++k) out->push_back(offset + frame.active[k]);
+  }
+
+  template <class Policy>
+  RetractionResult Retract(const Policy& policy, const Frame& frame, const Point& v,
+                           Point* y) const {
+    return policy.Retract(*this, frame, v, y);
+  }
+
+  template <class Policy>
+  RetractionResult Project(const Policy& policy, const Point& z, Point* y) const {
+    return policy.Project(*this, z, y);
+  }
+
+ private:
+  void CountRows() {
+    int n = -1;
+    consistent_ = true;
+    auto visit = [&](const auto& f) {
+      const int in = InputSize(f);
+      if (n == -1) n = in;
+      consistent_ = consistent_ && in == n;
+    };
+    internal::ForEachInTuple(equalities_, visit);
+    internal::ForEachInTuple(inequalities_, visit);
+    ambient_size_ = n;
+    num_equalities_ = 0;
+    num_inequalities_ = 0;
+    internal::ForEachInTuple(equalities_, [&](const auto& f) { num_equalities_ += OutputSize(f); });
+    internal::ForEachInTuple(inequalities_,
+                             [&](const auto& f) { num_inequalities_ += OutputSize(f); });
+  }
+
+  std::tuple<Fs...> equalities_;
+  std::tuple<Gs...> inequalities_;
+  int ambient_size_ = kAmbientSize == Dynamic ? 0 : kAmbientSize;
+  int num_equalities_ = kNumEqualities == Dynamic ? 0 : kNumEqualities;
+  int num_inequalities_ = kNumInequalities == Dynamic ? 0 : kNumInequalities;
+  bool consistent_ = true;
+};
+
+template <class... Fs, class... Gs>
+Cmc(Equalities<Fs...>, Inequalities<Gs...>) -> Cmc<Equalities<Fs...>, Inequalities<Gs...>>;
+template <class... Fs>
+Cmc(Equalities<Fs...>) -> Cmc<Equalities<Fs...>, Inequalities<>>;
+template <class... Gs>
+Cmc(Inequalities<Gs...>) -> Cmc<Equalities<>, Inequalities<Gs...>>;
+
+}  // namespace cmc

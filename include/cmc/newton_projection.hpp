@@ -1,0 +1,285 @@
+// cmc/newton_projection.hpp: the default retraction policy, the metric projection of eq. 12
+//   R_x(v) = argmin_y |y - (x + v)|^2  s.t.  h(y) = 0, g(y) >= 0,
+// solved as a small SQP with exact (identity) Hessian of the distance term.
+//
+//   cmc::NewtonProjection retraction;                  // default options
+//   cmc::Vector<3> y;
+//   cmc::RetractionResult r = half_sphere.Retract(retraction, frame, v, &y);   // y = R_x(v)
+//   r = half_sphere.Project(retraction, x0, &y);       // y = nearest feasible point to x0
+//
+// Each iteration at y_k solves the linearized projection
+//   min |y_k + d - z|^2  s.t.  h + J_h d = 0,  g + J_g d >= 0
+// exactly: the equalities are eliminated with the QR of J_h^T (min-norm part plus null-space
+// part), which leaves a least-distance program in the inequalities (cmc/qp.hpp). Every
+// inequality is linearized, so a step that crosses a boundary lands on it and a step that
+// leaves a boundary leaves it. Globalization: the exact-penalty merit
+//   phi(y) = 0.5 |y - z|^2 + rho (|h|_1 + |min(g, 0)|_1),  rho > |multipliers|_inf,
+// with a second-order correction (one min-norm Newton step back onto the constraints that the
+// step kept active) before backtracking, so curvature does not shrink good steps (Maratos). When
+// the linearized constraints are inconsistent, a min-norm Gauss-Newton step on the violated
+// constraints restores feasibility first. The result is certified: success only when
+// max(|h|, max(-g, 0)) <= Tolerances::feasibility at the returned point.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+
+#include "cmc/internal/constraint_qr.hpp"
+#include "cmc/qp.hpp"
+#include "cmc/retraction.hpp"
+#include "cmc/tangent_space.hpp"
+#include "cmc/tolerances.hpp"
+#include "cmc/types.hpp"
+
+namespace cmc {
+
+class NewtonProjection {
+ public:
+  struct Options {
+    Tolerances tolerances;          // feasibility is the certificate; rank for the QR
+    int max_iterations = 50;        // SQP iterations per projection
+    double step_tolerance = 1e-11;  // converged when |d| <= step_tolerance * (1 + |y|)
+    int max_backtracks = 30;        // halvings of one SQP step
+  };
+
+  NewtonProjection() = default;
+  explicit NewtonProjection(const Options& options) : options_(options) {}
+  const Options& options() const { return options_; }
+  Options& mutable_options() { return options_; }
+
+  /// y = R_x(v), starting the iteration at the frame's point x (its Jacobians are reused).
+  template <class M>
+  RetractionResult Retract(const M& cmc, const typename M::Frame& at, const typename M::Point& v,
+                           typename M::Point* y) const {
+    return Solve(cmc, at.x + v, at.x, &at, y);
+  }
+
+  /// y = the nearest feasible point to z (a feasible start from any x0).
+  template <class M>
+  RetractionResult Project(const M& cmc, const typename M::Point& z, typename M::Point* y) const {
+    return Solve(cmc, z, z, static_cast<const typename M::Frame*>(nullptr), y);
+  }
+
+ private:
+  template <class M>
+  struct State {
+    typename M::Point y;
+    typename M::EqualityValues h;
+    typename M::InequalityValues g;
+    typename M::EqualityJacobian J_h_x;
+    typename M::InequalityJacobian J_g_x;
+  };
+
+  template <class H, class G>
+  static double L1(const H& h, const G& g) {
+    double v = h.cwiseAbs().sum();
+    for (int i = 0; i < g.size(); ++i) v += std::max(-g[i], 0.0);
+    return v;
+  }
+
+  template <class M>
+  RetractionResult Solve(const M& cmc, const typename M::Point& z, const typename M::Point& start,
+                         const typename M::Frame* cached, typename M::Point* y_out) const {
+    constexpr int N = M::kAmbientSize;
+    constexpr int NG = M::kNumInequalities;
+    using Point = typename M::Point;
+    using Qr = internal::ConstraintQrFor<M>;
+    const Tolerances& tol = options_.tolerances;
+    RetractionResult result;
+    result.violation = std::numeric_limits<double>::infinity();
+    if (!z.allFinite()) {
+      result.status = RetractionStatus::kEvaluationFailed;
+      return result;
+    }
+
+    State<M> s;
+    s.y = start;
+    if (cached != nullptr) {
+      s.h = cached->h;
+      s.g = cached->g;
+      s.J_h_x = cached->J_h_x;
+      s.J_g_x = cached->J_g_x;
+    } else if (cmc.EvaluateJacobians(s.y, &s.h, &s.g, &s.J_h_x, &s.J_g_x) != EvalStatus::kOk) {
+      result.status = RetractionStatus::kEvaluationFailed;
+      return result;
+    }
+    const int nh = static_cast<int>(s.h.size());
+    const int ng = static_cast<int>(s.g.size());
+    double rho = 1.0;
+    IndexList<NG> none(0);
+    FlagList<NG> working(ng);
+    working.setConstant(false);
+
+    for (int it = 0; it < options_.max_iterations; ++it) {
+      result.iterations = it + 1;
+      const double viol = M::Violation(s.h, s.g);
+      result.violation = viol;
+
+      Qr qr;
+      qr.Compute(internal::StackGradients<M>(s.J_h_x, s.J_g_x, none), tol.rank);
+      if (!qr.full_rank()) {
+        result.status = RetractionStatus::kRankDeficient;
+        return result;
+      }
+      // Linearized projection: d = d_p + Nb (w0 + u), u from a least-distance program.
+      Matrix<N, M::kTangentSize> Nb;
+      qr.NullSpace(nh, &Nb);
+      typename Qr::Coeffs minus_h = -s.h;
+      const Point d_p = qr.MinNormSolve(minus_h);
+      const Point r = z - s.y;
+      const Vector<M::kTangentSize> w0 = Nb.transpose() * r;
+      Point d;
+      bool restoration = false;
+      BoundedVector<NG> lambda = BoundedVector<NG>::Zero(ng);
+      if (ng == 0) {
+        d = d_p + Nb * w0;
+      } else {
+        const BoundedRowsMatrix<NG, M::kTangentSize> G = s.J_g_x * Nb;
+        const BoundedVector<NG> b = -s.g - s.J_g_x * d_p - G * w0;
+        Vector<M::kTangentSize> u;
+        const QpInfo qp = SolveLeastDistance(G, b, &u, &working, &lambda);
+        if (qp.status == QpStatus::kSolved || qp.status == QpStatus::kMaxIterations) {
+          d = d_p + Nb * (w0 + u);
+        } else {
+          restoration = true;
+          working.setConstant(false);
+          d = RestorationStep<M>(s);
+        }
+      }
+      if (!d.allFinite()) {
+        result.status = RetractionStatus::kSolverFailed;
+        return result;
+      }
+      const double dnorm = d.norm();
+      if (viol <= tol.feasibility && dnorm <= options_.step_tolerance * (1.0 + s.y.norm())) {
+        *y_out = s.y;
+        result.status = RetractionStatus::kSuccess;
+        return result;
+      }
+
+      // Penalty parameter above the multipliers of this step (equalities by least squares).
+      if (!restoration) {
+        Point resid = s.y + d - z;
+        if (ng > 0) resid -= s.J_g_x.transpose() * lambda;
+        const typename Qr::Coeffs nu = qr.LeastSquares(resid);
+        double mult = ng > 0 ? lambda.cwiseAbs().maxCoeff() : 0.0;
+        if (nh > 0) mult = std::max(mult, nu.cwiseAbs().maxCoeff());
+        if (std::isfinite(mult)) rho = std::max(rho, 2.0 * mult + 1e-8);
+      }
+
+      // Merit and its directional derivative along d (linearized constraints are met by d).
+      const double dist0 = restoration ? 0.0 : 0.5 * r.squaredNorm();
+      const double l1_0 = L1(s.h, s.g);
+      const double phi0 = dist0 + rho * l1_0;
+      const double slope = restoration ? -rho * l1_0 : (-r).dot(d) - rho * l1_0;
+      auto merit = [&](const Point& yt, typename M::EqualityValues* ht,
+                       typename M::InequalityValues* gt) {
+        if (cmc.Evaluate(yt, ht, gt) != EvalStatus::kOk)
+          return std::numeric_limits<double>::infinity();
+        const double dist = restoration ? 0.0 : 0.5 * (yt - z).squaredNorm();
+        return dist + rho * L1(*ht, *gt);
+      };
+
+      typename M::EqualityValues ht;
+      typename M::InequalityValues gt;
+      Point trial = s.y + d;
+      double phi = merit(trial, &ht, &gt);
+      bool accepted = phi <= phi0 + 1e-4 * std::min(slope, 0.0) ||
+                      (viol <= tol.feasibility && M::Violation(ht, gt) <= tol.feasibility &&
+                       phi <= phi0);
+      if (!accepted && !restoration && std::isfinite(phi)) {
+        // Second-order correction: a min-norm Newton step from the trial point back onto the
+        // equalities and the inequalities that the QP step kept on their boundary.
+        IndexList<NG> kept(ng);
+        int nk = 0;
+        for (int i = 0; i < ng; ++i)
+          if (working[i] || gt[i] < 0.0) kept[nk++] = i;
+        Qr soc;
+        soc.Compute(internal::StackGradients<M>(s.J_h_x, s.J_g_x, kept.head(nk)), tol.rank);
+        if (soc.full_rank()) {
+          typename Qr::Coeffs rhs(nh + nk);
+          rhs.head(nh) = -ht;
+          for (int j = 0; j < nk; ++j) rhs[nh + j] = -gt[kept[j]];
+          const Point corrected = trial + soc.MinNormSolve(rhs);
+          typename M::EqualityValues hc;
+          typename M::InequalityValues gc;
+          const double phic = merit(corrected, &hc, &gc);
+          if (phic <= phi0 + 1e-4 * std::min(slope, 0.0)) {
+            trial = corrected;
+            phi = phic;
+            ht = hc;
+            gt = gc;
+            accepted = true;
+          }
+        }
+      }
+      double alpha = 1.0;
+      for (int k = 0; !accepted && k < options_.max_backtracks; ++k) {
+        alpha *= 0.5;
+        trial = s.y + alpha * d;
+        phi = merit(trial, &ht, &gt);
+        accepted = phi <= phi0 + 1e-4 * alpha * std::min(slope, 0.0);
+      }
+      if (!accepted) {
+        // No decrease along d: either already at the projection (up to round-off) or stuck.
+        if (viol <= tol.feasibility) {
+          *y_out = s.y;
+          result.status = RetractionStatus::kSuccess;
+        } else {
+          result.status =
+              restoration ? RetractionStatus::kInfeasible : RetractionStatus::kNotConverged;
+        }
+        return result;
+      }
+      s.y = trial;
+      if (cmc.EvaluateJacobians(s.y, &s.h, &s.g, &s.J_h_x, &s.J_g_x) != EvalStatus::kOk) {
+        result.status = RetractionStatus::kEvaluationFailed;
+        return result;
+      }
+    }
+    result.violation = M::Violation(s.h, s.g);
+    if (result.violation <= tol.feasibility) {
+      // Feasible but the projection's optimality did not settle: still a valid feasible point.
+      *y_out = s.y;
+      result.status = RetractionStatus::kSuccess;
+    } else {
+      result.status = RetractionStatus::kNotConverged;
+    }
+    return result;
+  }
+
+  // Min-norm Gauss-Newton step on the equalities and the violated inequalities, regularized
+  // so that it exists when their gradients are dependent.
+  template <class M>
+  static typename M::Point RestorationStep(const State<M>& s) {
+    constexpr int MaxK = internal::SizeAdd(M::kNumEqualities, M::kNumInequalities);
+    const int nh = static_cast<int>(s.h.size());
+    const int ng = static_cast<int>(s.g.size());
+    int k = nh;
+    for (int i = 0; i < ng; ++i) k += s.g[i] < 0.0 ? 1 : 0;
+    MatrixMax<Dynamic, M::kAmbientSize, MaxK, M::kAmbientSize> J(
+        k, s.y.size());
+    BoundedVector<MaxK> c(k);
+    J.topRows(nh) = s.J_h_x;
+    c.head(nh) = s.h;
+    for (int i = 0, j = nh; i < ng; ++i) {
+      if (s.g[i] < 0.0) {
+        J.row(j) = s.J_g_x.row(i);
+        c[j++] = s.g[i];
+      }
+    }
+    BoundedMatrix<MaxK, MaxK> JJt = J * J.transpose();
+    const double mu = 1e-12 * std::max(1.0, JJt.diagonal().maxCoeff());
+    JJt.diagonal().array() += mu;
+    const BoundedVector<MaxK> t = JJt.ldlt().solve(c);
+    return -(J.transpose() * t);
+  }
+
+  Options options_;
+};
+
+}  // namespace cmc

@@ -1,0 +1,135 @@
+// cmc/tangent_space.hpp: a CMC at a point (paper section III, eq. 3-10): the active set, the
+// orthonormal basis B of the equality tangent space, the cone Omega and the gradient QP.
+//
+//   cmc::TangentSpace<decltype(half_sphere)> ts;
+//   cmc::FrameStatus s = half_sphere.Linearize(x, cmc::Tolerances{}, &ts);
+//   // ts.basis: N x n, orthonormal, ts.basis^T grad h = 0      (eq. 7)
+//   // ts.cone:  K = (grad g_active)^T B, Omega = {K theta >= 0} (eq. 8)
+//   cmc::Vector<2> theta;
+//   half_sphere.ProjectOntoCone(&ts, -half_sphere.ToTangent(ts, grad_f), &theta);   // eq. 10
+//
+// How B is built: one Householder QR of [grad h, grad g_active] (N x (nh + na)). Its first nh
+// reflections depend on grad h only, so Q's last N - nh columns are an orthonormal basis of the
+// null space of dh whatever the active set. In that basis K is lower-triangular in its first na
+// columns and zero after (the paper's "specially devised basis" with Omega = H^n_m), and the
+// diagonal of R measures independence (eq. 5).
+#pragma once
+
+#include <cmath>
+
+#include <Eigen/Core>
+#include <Eigen/Householder>
+#include <Eigen/QR>
+
+#include "cmc/functor.hpp"
+#include "cmc/internal/constraint_qr.hpp"
+#include "cmc/qp.hpp"
+#include "cmc/tolerances.hpp"
+#include "cmc/types.hpp"
+
+namespace cmc {
+
+enum class FrameStatus {
+  kOk,                     // basis and cone are valid
+  kActiveRankDeficient,    // basis valid; active inequality gradients are dependent on the
+                           // rest (eq. 5 fails): the cone is still exact, multipliers are not unique
+  kEqualityRankDeficient,  // grad h is rank-deficient (eq. 5 fails): no basis
+  kEvaluationFailed,       // a functor returned false or NaN/Inf
+};
+
+inline const char* ToString(FrameStatus s) {
+  switch (s) {
+    case FrameStatus::kOk: return "ok";
+    case FrameStatus::kActiveRankDeficient: return "active constraint gradients are dependent";
+    case FrameStatus::kEqualityRankDeficient: return "equality Jacobian is rank-deficient";
+    case FrameStatus::kEvaluationFailed: return "constraint evaluation failed";
+  }
+  return "unknown";
+}
+
+inline bool IsUsable(FrameStatus s) {
+  return s == FrameStatus::kOk || s == FrameStatus::kActiveRankDeficient;
+}
+
+/// Everything cmc knows about a single CMC at a point x. Sizes follow M (fixed or Dynamic).
+template <class M>
+struct TangentSpace {
+  static constexpr int N = M::kAmbientSize;
+  static constexpr int NH = M::kNumEqualities;
+  static constexpr int NG = M::kNumInequalities;
+  static constexpr int n = M::kTangentSize;
+
+  Vector<N> x;
+  Vector<NH> h;
+  Vector<NG> g;
+  Matrix<NH, N> J_h_x;
+  Matrix<NG, N> J_g_x;
+  Matrix<N, n> basis;                 // B, orthonormal, columns span null(J_h_x)
+  IndexList<NG> active;               // indices i with g_i active, increasing
+  BoundedRowsMatrix<NG, n> cone;      // K = J_g_x(active, :) * B
+  // Warm start of the cone QP: which of `active` had a positive multiplier last time.
+  FlagList<NG> cone_working_set;
+  FrameStatus status = FrameStatus::kEvaluationFailed;
+};
+
+namespace internal {
+
+template <class M>
+using ConstraintQrFor =
+    ConstraintQr<M::kAmbientSize, SizeAdd(M::kNumEqualities, M::kNumInequalities)>;
+
+// Stacks [grad h, grad g_rows] as columns of an N x (nh + k) matrix.
+template <class M, class Rows>
+typename ConstraintQrFor<M>::Stack StackGradients(const typename M::EqualityJacobian& J_h_x,
+                                                  const typename M::InequalityJacobian& J_g_x,
+                                                  const Rows& rows) {
+  const int nh = static_cast<int>(J_h_x.rows());
+  const int k = static_cast<int>(rows.size());
+  typename ConstraintQrFor<M>::Stack A(J_h_x.cols(), nh + k);
+  A.leftCols(nh) = J_h_x.transpose();
+  for (int j = 0; j < k; ++j) A.col(nh + j) = J_g_x.row(rows[j]).transpose();
+  return A;
+}
+
+}  // namespace internal
+
+/// Fills *ts at x: constraint values and Jacobians (AD), active set, basis, cone.
+template <class M>
+FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const Tolerances& tol,
+                                TangentSpace<M>* ts) {
+  ts->x = x;
+  if (cmc.EvaluateJacobians(x, &ts->h, &ts->g, &ts->J_h_x, &ts->J_g_x) != EvalStatus::kOk) {
+    ts->active.resize(0);
+    ts->status = FrameStatus::kEvaluationFailed;
+    return ts->status;
+  }
+  const int ng = static_cast<int>(ts->g.size());
+  int na = 0;
+  IndexList<M::kNumInequalities> active(ng);
+  for (int i = 0; i < ng; ++i) {
+    const double scale = std::max(1.0, ts->J_g_x.row(i).norm());
+    if (ts->g[i] <= tol.active * scale) active[na++] = i;
+  }
+  // Carry the cone warm start over by constraint index.
+  FlagList<M::kNumInequalities> warm(na);
+  for (int k = 0; k < na; ++k) {
+    warm[k] = false;
+    for (int j = 0; j < ts->active.size() && j < ts->cone_working_set.size(); ++j)
+      if (ts->active[j] == active[k] && ts->cone_working_set[j]) warm[k] = true;
+  }
+  ts->active = active.head(na);
+  ts->cone_working_set = warm;
+  const int nh = static_cast<int>(ts->h.size());
+  if (nh > x.size()) return ts->status = FrameStatus::kEqualityRankDeficient;
+  internal::ConstraintQrFor<M> qr;
+  qr.Compute(internal::StackGradients<M>(ts->J_h_x, ts->J_g_x, ts->active), tol.rank);
+  if (!qr.full_rank() && qr.first_dependent() < nh)
+    return ts->status = FrameStatus::kEqualityRankDeficient;
+  ts->status = qr.full_rank() ? FrameStatus::kOk : FrameStatus::kActiveRankDeficient;
+  qr.NullSpace(nh, &ts->basis);
+  ts->cone.resize(na, ts->basis.cols());
+  for (int k = 0; k < na; ++k) ts->cone.row(k) = ts->J_g_x.row(ts->active[k]) * ts->basis;
+  return ts->status;
+}
+
+}  // namespace cmc

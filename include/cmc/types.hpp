@@ -1,0 +1,70 @@
+// cmc/types.hpp: the size vocabulary shared by every cmc header.
+//
+// Sizes are compile-time constants when known (a 3-vector is Vector<3>) and cmc::Dynamic when
+// known only at run time. Where a runtime count has a compile-time bound (the active set has at
+// most as many entries as there are inequalities) cmc uses Eigen's max-size template arguments,
+// so fixed-size problems never touch the heap.
+//
+//   cmc::Vector<3> x(0, 0, 1);                   // fixed
+//   cmc::Vector<cmc::Dynamic> y(n);              // run-time size
+//   cmc::BoundedVector<4> active;                // 0..4 entries, storage on the stack
+#pragma once
+
+#include <Eigen/Core>
+
+namespace cmc {
+
+/// The one run-time-size marker; equal to Eigen::Dynamic.
+inline constexpr int Dynamic = Eigen::Dynamic;
+
+namespace internal {
+
+constexpr bool IsFixed(int n) { return n != Dynamic; }
+constexpr int SizeAdd(int a, int b) { return (a == Dynamic || b == Dynamic) ? Dynamic : a + b; }
+constexpr int SizeSub(int a, int b) { return (a == Dynamic || b == Dynamic) ? Dynamic : a - b; }
+constexpr int SizeMul(int a, int b) { return (a == Dynamic || b == Dynamic) ? Dynamic : a * b; }
+// Storage order Eigen accepts for a Rows x Cols matrix (row vectors must be row-major).
+// Storage order Eigen accepts: a matrix whose (maximum) shape is a row vector must be
+// row-major, one whose (maximum) shape is a column vector column-major.
+constexpr int StorageFor(int max_rows, int max_cols) {
+  return (max_rows == 1 && max_cols != 1) ? Eigen::RowMajor : Eigen::ColMajor;
+}
+
+}  // namespace internal
+
+template <int N, class T = double>
+using Vector = Eigen::Matrix<T, N, 1>;
+
+template <int Rows, int Cols, class T = double>
+using Matrix = Eigen::Matrix<T, Rows, Cols, internal::StorageFor(Rows, Cols)>;
+
+/// Rows x Cols (either may be Dynamic) with storage bounded by MaxRows x MaxCols.
+template <int Rows, int Cols, int MaxRows, int MaxCols, class T = double>
+using MatrixMax =
+    Eigen::Matrix<T, Rows, Cols, internal::StorageFor(MaxRows, MaxCols), MaxRows, MaxCols>;
+
+/// A vector of run-time length at most MaxN (MaxN may be Dynamic: then unbounded, heap).
+template <int MaxN, class T = double>
+using BoundedVector = MatrixMax<Dynamic, 1, MaxN, 1, T>;
+
+/// A matrix with a run-time number of rows (at most MaxRows) and Cols columns.
+template <int MaxRows, int Cols, class T = double>
+using BoundedRowsMatrix = MatrixMax<Dynamic, Cols, MaxRows, Cols, T>;
+
+/// A matrix with Rows rows and a run-time number of columns (at most MaxCols).
+template <int Rows, int MaxCols, class T = double>
+using BoundedColsMatrix = MatrixMax<Rows, Dynamic, Rows, MaxCols, T>;
+
+/// A matrix whose both sizes are run-time but bounded.
+template <int MaxRows, int MaxCols, class T = double>
+using BoundedMatrix = MatrixMax<Dynamic, Dynamic, MaxRows, MaxCols, T>;
+
+/// Index lists (active sets) bounded by a compile-time maximum.
+template <int MaxN>
+using IndexList = BoundedVector<MaxN, int>;
+
+/// Flags over a bounded index range (QP working sets).
+template <int MaxN>
+using FlagList = BoundedVector<MaxN, bool>;
+
+}  // namespace cmc
