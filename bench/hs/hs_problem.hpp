@@ -94,6 +94,7 @@ class Expression {
   // work (first-order mode). Outputs are resized to n / n x n.
   void EvaluateSecondOrder(const double* x, double* value, Eigen::VectorXd* gradient,
                            Eigen::MatrixXd* hessian) const {
+    if (program_.empty()) throw std::logic_error("hs::Expression: evaluating an unparsed expression");
     const int n = num_variables_;
     const bool want_h = hessian != nullptr;
     thread_local std::vector<Dual2> stack;
@@ -280,6 +281,7 @@ class Expression {
     using std::pow;
     using std::sin;
     using std::sqrt;
+    if (program_.empty()) throw std::logic_error("hs::Expression: evaluating an unparsed expression");
     stack.resize(std::max<std::size_t>(stack.size(), static_cast<std::size_t>(max_depth_)));
     int top = -1;
     for (const Instruction& in : program_) {

@@ -12,9 +12,10 @@
 //      cone is not the negative of this and is not a descent direction in general)
 //   c) step alpha: the largest alpha_0 2^-k with f(R_x(alpha B theta)) <= f(x) - c alpha |theta|^2
 //      (|theta|^2 = -d . theta by the Moreau decomposition). alpha_0 is the Barzilai-Borwein
-//      step s.s / s.y from the last two iterates (s = x_k - x_k-1, y = the change of B B^T grad f)
-//      when that is positive, else the last accepted step times `grow`: a fixed alpha_0 makes
-//      plain Armijo oscillate on curved boundaries (alpha = 2 / curvature is accepted forever)
+//      step s.s / s.y from the last two iterates (s = x_k - x_k-1, y = the change of the
+//      cone-projected gradient -B theta, which sees the curvature of the active boundary) when
+//      that is positive, else the last accepted step times `grow`. A fixed alpha_0 makes plain
+//      Armijo crawl or oscillate on curved boundaries (alpha = 2 / curvature passes forever)
 //   d) x <- R_x(alpha B theta) per factor                                     (eq. 12)
 // The retraction policy is a template parameter (cmc/retraction.hpp).
 #pragma once
@@ -97,7 +98,7 @@ class GradientDescent {
     double f = 0.0;
     Point grad;
     Tangent theta;
-    Point tangent_grad;  // B B^T grad f, for the Barzilai-Borwein step
+    Point projected_grad;  // -B theta: the cone-projected gradient, for Barzilai-Borwein
     int num_active = 0;
     // Linearizes at *x: frame, f, grad, theta; false on failure (summary filled in).
     auto linearize = [&]() {
@@ -110,13 +111,13 @@ class GradientDescent {
         return false;
       }
       const Tangent d = manifold.ToTangent(frame, grad);
-      tangent_grad = manifold.ToAmbient(frame, d);
       const QpInfo qp = manifold.ProjectOntoCone(&frame, Tangent(-d), &theta);
       if (qp.status != QpStatus::kSolved) {
         summary.termination = TerminationType::kQpFailed;
         summary.message = std::string("cone projection: ") + ToString(qp.status);
         return false;
       }
+      projected_grad = -manifold.ToAmbient(frame, theta);
       summary.active_set.clear();
       manifold.AppendActiveSet(frame, 0, &summary.active_set);
       num_active = static_cast<int>(summary.active_set.size());
@@ -182,7 +183,7 @@ class GradientDescent {
       summary.max_violation = std::max(summary.max_violation, r.violation);
       const double f_old = f;
       const Point s_k = y - *x;
-      const Point old_grad = tangent_grad;
+      const Point old_grad = projected_grad;
       *x = y;
       summary.iterations = k;
       if (!linearize()) {
@@ -190,7 +191,7 @@ class GradientDescent {
         summary.total_time_s = clock.seconds();
         return summary;
       }
-      const double sy = s_k.dot(tangent_grad - old_grad);
+      const double sy = s_k.dot(projected_grad - old_grad);
       alpha = options.spectral_step && sy > 0.0 ? s_k.squaredNorm() / sy : alpha * options.grow;
       alpha = std::min(alpha, options.max_step_size);
       row.cost = f;

@@ -16,6 +16,7 @@
 #include <limits>
 #include <string>
 #include <tuple>
+#include <type_traits>
 #include <utility>
 
 #include "cmc/functor.hpp"
@@ -32,16 +33,22 @@ template <class... Fs>
 struct Equalities {
   std::tuple<Fs...> functors;
   Equalities() = default;
-  explicit Equalities(Fs... fs) : functors(std::move(fs)...) {}
+  template <class... Args, std::enable_if_t<(sizeof...(Args) > 0), int> = 0>
+  explicit Equalities(Args... args) : functors(std::move(args)...) {}
 };
+template <class... Fs>
+Equalities(Fs...) -> Equalities<Fs...>;
 
 /// The inequality functors of a Cmc: g_l(x) >= 0.
 template <class... Gs>
 struct Inequalities {
   std::tuple<Gs...> functors;
   Inequalities() = default;
-  explicit Inequalities(Gs... gs) : functors(std::move(gs)...) {}
+  template <class... Args, std::enable_if_t<(sizeof...(Args) > 0), int> = 0>
+  explicit Inequalities(Args... args) : functors(std::move(args)...) {}
 };
+template <class... Gs>
+Inequalities(Gs...) -> Inequalities<Gs...>;
 
 namespace internal {
 
@@ -55,6 +62,8 @@ constexpr int SumOutputSizes() {
   return dynamic ? Dynamic : total;
 }
 
+constexpr int kSizesDisagree = -2;  // Dynamic is -1
+
 template <class... Fs>
 constexpr int CommonInputSize() {
   int size = 0;  // 0: no functor seen yet
@@ -62,7 +71,7 @@ constexpr int CommonInputSize() {
   ((size == 0 ? (size = FunctorTraits<Fs>::kInputSize, true)
               : (agree = agree && size == FunctorTraits<Fs>::kInputSize)),
    ...);
-  return agree ? size : -1;
+  return agree ? size : kSizesDisagree;
 }
 
 template <class Tuple, class Fn, std::size_t... I>
@@ -112,7 +121,7 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
                 "cmc: a Cmc needs at least one functor; for an unconstrained block use "
                 "cmc::Euclidean<N> (cmc/product.hpp)");
   static constexpr int kCommon = internal::CommonInputSize<Fs..., Gs...>();
-  static_assert(kCommon != -1,
+  static_assert(kCommon != internal::kSizesDisagree,
                 "cmc: every functor of one Cmc takes the whole point x, so their kInputSize must "
                 "all be equal (make them all cmc::Dynamic to decide at run time)");
 
@@ -201,21 +210,27 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
   }
 
   /// v = B theta.
-  Point ToAmbient(const Frame& frame, const Tangent& theta) const { return frame.basis * theta; }
+  Point ToAmbient(const Frame& frame, const Tangent& theta) const { return frame.basis.lazyProduct(theta); }
 
   /// B^T grad f (eq. 9): the differential in tangent coordinates.
   Tangent ToTangent(const Frame& frame, const Point& ambient) const {
-    return frame.basis.transpose() * ambient;
+    return frame.basis.transpose().lazyProduct(ambient);
   }
 
   /// theta = argmin_{theta in Omega} |theta - d|^2 (eq. 10 with d = -B^T grad f gives the
   /// steepest feasible descent direction). Updates the frame's warm start.
   QpInfo ProjectOntoCone(Frame* frame, const Tangent& d, Tangent* theta) const {
-    if (frame->active.size() == 0) {
+    if constexpr (kNumInequalities == 0) {
+      (void)frame;
       *theta = d;
       return QpInfo{};
+    } else {
+      if (frame->active.size() == 0) {
+        *theta = d;
+        return QpInfo{};
+      }
+      return cmc::ProjectOntoCone(frame->cone, d, theta, &frame->cone_working_set);
     }
-    return cmc::ProjectOntoCone(frame->cone, d, theta, &frame->cone_working_set);
   }
 
   /// Appends the indices of the active inequalities, offset by `offset`.

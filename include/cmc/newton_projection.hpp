@@ -1,6 +1,6 @@
 // cmc/newton_projection.hpp: the default retraction policy, the metric projection of eq. 12
 //   R_x(v) = argmin_y |y - (x + v)|^2  s.t.  h(y) = 0, g(y) >= 0,
-// solved as a small SQP with exact (identity) Hessian of the distance term.
+// solved as a small SQP with the exact Hessian of its Lagrangian (quadratic convergence).
 //
 //   cmc::NewtonProjection retraction;                  // default options
 //   cmc::Vector<3> y;
@@ -9,8 +9,10 @@
 //
 // Each iteration at y_k solves the linearized projection
 //   min |y_k + d - z|^2  s.t.  h + J_h d = 0,  g + J_g d >= 0
-// exactly: the equalities are eliminated with the QR of J_h^T (min-norm part plus null-space
-// part), which leaves a least-distance program in the inequalities (cmc/qp.hpp). Every
+// (with the curvature term  - sum nu_i hess h_i - sum lambda_j hess g_j  added to |d|^2 once
+// multipliers are known) exactly: the equalities are eliminated with the QR of J_h^T (min-norm
+// part plus null-space part), which leaves a strictly convex QP in the inequalities
+// (cmc/qp.hpp). Every
 // inequality is linearized, so a step that crosses a boundary lands on it and a step that
 // leaves a boundary leaves it. Globalization: the exact-penalty merit
 //   phi(y) = 0.5 |y - z|^2 + rho (|h|_1 + |min(g, 0)|_1),  rho > |multipliers|_inf,
@@ -25,10 +27,10 @@
 #include <cmath>
 #include <limits>
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
 #include "cmc/internal/constraint_qr.hpp"
+#include "cmc/internal/small_dense.hpp"
 #include "cmc/qp.hpp"
 #include "cmc/retraction.hpp"
 #include "cmc/tangent_space.hpp"
@@ -42,7 +44,7 @@ class NewtonProjection {
   struct Options {
     Tolerances tolerances;          // feasibility is the certificate; rank for the QR
     int max_iterations = 50;        // SQP iterations per projection
-    double step_tolerance = 1e-11;  // converged when |d| <= step_tolerance * (1 + |y|)
+    double step_tolerance = 1e-13;  // converged when |d| <= step_tolerance * (1 + |y|)
     int max_backtracks = 30;        // halvings of one SQP step
   };
 
@@ -113,6 +115,9 @@ class NewtonProjection {
     IndexList<NG> none(0);
     FlagList<NG> working(ng);
     working.setConstant(false);
+    typename Qr::Coeffs nu;
+    BoundedVector<NG> lambda = BoundedVector<NG>::Zero(ng);
+    bool have_multipliers = false;
 
     for (int it = 0; it < options_.max_iterations; ++it) {
       result.iterations = it + 1;
@@ -125,28 +130,44 @@ class NewtonProjection {
         result.status = RetractionStatus::kRankDeficient;
         return result;
       }
-      // Linearized projection: d = d_p + Nb (w0 + u), u from a least-distance program.
+      // Linearized projection in null-space form: d = d_p + Nb w with J_h d_p = -h (min-norm).
       Matrix<N, M::kTangentSize> Nb;
       qr.NullSpace(nh, &Nb);
       typename Qr::Coeffs minus_h = -s.h;
       const Point d_p = qr.MinNormSolve(minus_h);
       const Point r = z - s.y;
-      const Vector<M::kTangentSize> w0 = Nb.transpose() * r;
+      const int nt = static_cast<int>(Nb.cols());
+      // Hessian of the projection's Lagrangian, H = I - sum nu_i hess h_i - sum lambda_j hess g_j,
+      // from the previous step's multipliers: with it the iteration converges quadratically;
+      // with H = I (the first step, or when H is not positive definite on the null space) it
+      // is Gauss-Newton, linear with a rate that grows with the distance to M.
+      Matrix<N, N> H = Matrix<N, N>::Identity(s.y.size(), s.y.size());
+      if (have_multipliers) H -= ConstraintCurvature(cmc, s, nu, lambda);
+      Matrix<M::kTangentSize, M::kTangentSize> W = Nb.transpose().lazyProduct(H.lazyProduct(Nb));
+      Vector<M::kTangentSize> c = Nb.transpose().lazyProduct(H.lazyProduct(d_p) - r);
+      internal::Cholesky<M::kTangentSize> chol;
+      if (!chol.Compute(W)) {
+        H.setIdentity();
+        W.setIdentity(nt, nt);
+        c = -Nb.transpose().lazyProduct(r);
+        chol.Compute(W);
+      }
       Point d;
       bool restoration = false;
-      BoundedVector<NG> lambda = BoundedVector<NG>::Zero(ng);
-      if (ng == 0) {
-        d = d_p + Nb * w0;
+      lambda.setZero(ng);
+      if constexpr (NG == 0) {
+        d = d_p + Nb.lazyProduct(chol.Solve(Vector<M::kTangentSize>(-c)));
       } else {
-        const BoundedRowsMatrix<NG, M::kTangentSize> G = s.J_g_x * Nb;
-        const BoundedVector<NG> b = -s.g - s.J_g_x * d_p - G * w0;
-        Vector<M::kTangentSize> u;
-        const QpInfo qp = SolveLeastDistance(G, b, &u, &working, &lambda);
+        const BoundedRowsMatrix<NG, M::kTangentSize> G = s.J_g_x.lazyProduct(Nb);
+        const BoundedVector<NG> b = -s.g - s.J_g_x.lazyProduct(d_p);
+        Vector<M::kTangentSize> w;
+        const QpInfo qp = SolveConvexQp(W, c, G, b, &w, &working, &lambda);
         if (qp.status == QpStatus::kSolved || qp.status == QpStatus::kMaxIterations) {
-          d = d_p + Nb * (w0 + u);
+          d = d_p + Nb.lazyProduct(w);
         } else {
           restoration = true;
           working.setConstant(false);
+          lambda.setZero(ng);
           d = RestorationStep<M>(s);
         }
       }
@@ -161,14 +182,20 @@ class NewtonProjection {
         return result;
       }
 
-      // Penalty parameter above the multipliers of this step (equalities by least squares).
+      // Multipliers of this step (equalities by least squares on the QP's stationarity
+      // H d + y - z = J_h^T nu + J_g^T lambda): they give the next Hessian and the penalty rho.
       if (!restoration) {
-        Point resid = s.y + d - z;
-        if (ng > 0) resid -= s.J_g_x.transpose() * lambda;
-        const typename Qr::Coeffs nu = qr.LeastSquares(resid);
+        Point resid = H.lazyProduct(d) - r;
+        if constexpr (NG != 0) {
+          if (ng > 0) resid -= s.J_g_x.transpose().lazyProduct(lambda);
+        }
+        nu = qr.LeastSquares(resid);
         double mult = ng > 0 ? lambda.cwiseAbs().maxCoeff() : 0.0;
         if (nh > 0) mult = std::max(mult, nu.cwiseAbs().maxCoeff());
-        if (std::isfinite(mult)) rho = std::max(rho, 2.0 * mult + 1e-8);
+        have_multipliers = std::isfinite(mult);
+        if (have_multipliers) rho = std::max(rho, 2.0 * mult + 1e-8);
+      } else {
+        have_multipliers = false;
       }
 
       // Merit and its directional derivative along d (linearized constraints are met by d).
@@ -252,6 +279,35 @@ class NewtonProjection {
     return result;
   }
 
+  // hess(nu . h + lambda . g) at s.y by forward differences of the AD Jacobians (one
+  // Jacobian per coordinate; accurate to ~1e-8 relative, which keeps the convergence fast).
+  template <class M, class Nu, class Lambda>
+  static Matrix<M::kAmbientSize, M::kAmbientSize> ConstraintCurvature(const M& cmc,
+                                                                       const State<M>& s,
+                                                                       const Nu& nu,
+                                                                       const Lambda& lambda) {
+    using Point = typename M::Point;
+    const int n = static_cast<int>(s.y.size());
+    auto weighted_gradient = [&](const typename M::EqualityJacobian& Jh,
+                                 const typename M::InequalityJacobian& Jg) {
+      Point v = Jh.transpose().lazyProduct(nu);
+      if constexpr (M::kNumInequalities != 0) v += Jg.transpose().lazyProduct(lambda);
+      return v;
+    };
+    const Point g0 = weighted_gradient(s.J_h_x, s.J_g_x);
+    Matrix<M::kAmbientSize, M::kAmbientSize> C(n, n);
+    State<M> t = s;
+    for (int j = 0; j < n; ++j) {
+      const double eps = 1.5e-8 * std::max(1.0, std::abs(s.y[j]));
+      t.y = s.y;
+      t.y[j] += eps;
+      if (cmc.EvaluateJacobians(t.y, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk)
+        return Matrix<M::kAmbientSize, M::kAmbientSize>::Zero(n, n);
+      C.col(j) = (weighted_gradient(t.J_h_x, t.J_g_x) - g0) / eps;
+    }
+    return 0.5 * (C + C.transpose());
+  }
+
   // Min-norm Gauss-Newton step on the equalities and the violated inequalities, regularized
   // so that it exists when their gradients are dependent.
   template <class M>
@@ -266,17 +322,21 @@ class NewtonProjection {
     BoundedVector<MaxK> c(k);
     J.topRows(nh) = s.J_h_x;
     c.head(nh) = s.h;
-    for (int i = 0, j = nh; i < ng; ++i) {
-      if (s.g[i] < 0.0) {
-        J.row(j) = s.J_g_x.row(i);
-        c[j++] = s.g[i];
+    if constexpr (M::kNumInequalities != 0) {
+      for (int i = 0, j = nh; i < ng; ++i) {
+        if (s.g[i] < 0.0) {
+          J.row(j) = s.J_g_x.row(i);
+          c[j++] = s.g[i];
+        }
       }
     }
-    BoundedMatrix<MaxK, MaxK> JJt = J * J.transpose();
+    BoundedMatrix<MaxK, MaxK> JJt = J.lazyProduct(J.transpose());
     const double mu = 1e-12 * std::max(1.0, JJt.diagonal().maxCoeff());
     JJt.diagonal().array() += mu;
-    const BoundedVector<MaxK> t = JJt.ldlt().solve(c);
-    return -(J.transpose() * t);
+    internal::Cholesky<Dynamic, MaxK> chol;
+    if (!chol.Compute(JJt)) return M::Point::Constant(s.y.size(), std::nan(""));
+    const BoundedVector<MaxK> t = chol.Solve(c);
+    return -(J.transpose().lazyProduct(t));
   }
 
   Options options_;

@@ -18,10 +18,9 @@
 #include <cmath>
 #include <limits>
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
-#include <Eigen/QR>
 
+#include "cmc/internal/small_dense.hpp"
 #include "cmc/types.hpp"
 
 namespace cmc {
@@ -56,6 +55,7 @@ void PassiveLeastSquares(const EMat& E, const FVec& f, const Mask& passive, ZVec
   constexpr int R = EMat::RowsAtCompileTime;
   constexpr int MaxR = EMat::MaxRowsAtCompileTime;
   constexpr int MaxC = EMat::MaxColsAtCompileTime;
+  static_assert(R == MaxR, "cmc: internal: NNLS expects a fixed or unbounded row count");
   using Sub = MatrixMax<R, Dynamic, MaxR, MaxC>;
   const int m = static_cast<int>(E.cols());
   int np = 0;
@@ -65,8 +65,14 @@ void PassiveLeastSquares(const EMat& E, const FVec& f, const Mask& passive, ZVec
   Sub Ep(E.rows(), np);
   for (int j = 0, k = 0; j < m; ++j)
     if (passive[j]) Ep.col(k++) = E.col(j);
-  Eigen::HouseholderQR<Sub> qr(Ep);
-  const BoundedVector<MaxC> zp = qr.solve(f);
+  HouseholderQr<R, MaxC> qr;
+  qr.Compute(Ep);
+  // More passive columns than rows cannot happen in exact arithmetic; SolveR zeroes the excess.
+  Vector<R> qtf = f;
+  qr.ApplyQt(&qtf);
+  BoundedVector<MaxC> zp = BoundedVector<MaxC>::Zero(np);
+  const int r = std::min(np, static_cast<int>(E.rows()));
+  zp.head(r) = qr.SolveR(qtf, r);
   for (int j = 0, k = 0; j < m; ++j)
     if (passive[j]) (*z)[j] = zp[k++];
 }
@@ -113,7 +119,7 @@ QpInfo Nnls(const EMat& E, const FVec& f, UVec* u, Mask* passive, int max_iterat
   for (int j = 0; j < m; ++j) (*u)[j] = (*passive)[j] ? std::max(z[j], 0.0) : 0.0;
 
   for (;;) {
-    const Vec w = E.transpose() * (f - E * (*u));
+    const Vec w = E.transpose().lazyProduct(f - E.lazyProduct(*u));
     int t = -1;
     double best = wtol;
     for (int j = 0; j < m; ++j) {
@@ -185,7 +191,7 @@ QpInfo ProjectOntoCone(const KMat& K, const DVec& d, TVec* theta, Mask* active,
   const MatrixMax<KMat::ColsAtCompileTime, Dynamic, KMat::MaxColsAtCompileTime, MaxRows>
       Et = K.transpose();
   QpInfo info = Nnls(Et, f, &mu, active);
-  *theta = d + K.transpose() * mu;
+  *theta = d + K.transpose().lazyProduct(mu);
   if (multipliers != nullptr) *multipliers = mu;
   return info;
 }
@@ -208,7 +214,7 @@ QpInfo SolveLeastDistance(const GMat& G, const BVec& b, UVec* u, Mask* active,
   f[p] = 1.0;
   BoundedVector<MaxM> mu;
   QpInfo info = Nnls(E, f, &mu, active);
-  const Vector<internal::SizeAdd(P, 1)> r = E * mu - f;
+  const Vector<internal::SizeAdd(P, 1)> r = E.lazyProduct(mu) - f;
   // r = 0 means e_{p+1} is in the cone spanned by [G^T; b^T]: the constraints are inconsistent.
   if (info.status == QpStatus::kSolved && !(-r[p] > 1e-12)) info.status = QpStatus::kInfeasible;
   if (info.status == QpStatus::kInfeasible || info.status == QpStatus::kNumericalFailure) {
@@ -227,25 +233,25 @@ template <class HMat, class CVec, class AMat, class BVec, class XVec, class Mask
 QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b, XVec* x,
                      Mask* active, BoundedVector<AMat::MaxRowsAtCompileTime>* lambda = nullptr) {
   constexpr int N = HMat::RowsAtCompileTime;
-  using Square = MatrixMax<N, N, HMat::MaxRowsAtCompileTime, HMat::MaxColsAtCompileTime>;
-  Eigen::LLT<Square> llt(H);
-  if (llt.info() != Eigen::Success) {
+  constexpr int MaxN = HMat::MaxRowsAtCompileTime;
+  internal::Cholesky<N, MaxN> llt;
+  if (!H.allFinite() || !llt.Compute(H)) {
     QpInfo info;
     info.status = QpStatus::kNumericalFailure;
     return info;
   }
   // With H = L L^T and u = L^T x + L^-1 c:  0.5 x^T H x + c^T x = 0.5 |u|^2 - const.
-  const Vector<N> Linv_c = llt.matrixL().solve(c);
-  const MatrixMax<N, Dynamic, HMat::MaxRowsAtCompileTime, AMat::MaxRowsAtCompileTime>
-      Gt = llt.matrixL().solve(A.transpose());  // G = A L^-T
-  const BoundedVector<AMat::MaxRowsAtCompileTime> bb = b + Gt.transpose() * Linv_c;
+  const Vector<N> Linv_c = llt.SolveL(Vector<N>(c));
+  using GtMat = MatrixMax<N, Dynamic, MaxN, AMat::MaxRowsAtCompileTime>;
+  const GtMat Gt = llt.SolveL(GtMat(A.transpose()));  // G = A L^-T
+  const BoundedVector<AMat::MaxRowsAtCompileTime> bb = b + Gt.transpose().lazyProduct(Linv_c);
   Vector<N> u;
   QpInfo info = SolveLeastDistance(Gt.transpose(), bb, &u, active, lambda);
   if (info.status == QpStatus::kInfeasible || info.status == QpStatus::kNumericalFailure) {
     x->setZero(H.rows());
     return info;
   }
-  *x = llt.matrixL().transpose().solve(u - Linv_c);
+  *x = llt.SolveLt(Vector<N>(u - Linv_c));
   return info;
 }
 

@@ -18,8 +18,6 @@
 #include <cmath>
 
 #include <Eigen/Core>
-#include <Eigen/Householder>
-#include <Eigen/QR>
 
 #include "cmc/functor.hpp"
 #include "cmc/internal/constraint_qr.hpp"
@@ -87,7 +85,10 @@ typename ConstraintQrFor<M>::Stack StackGradients(const typename M::EqualityJaco
   const int k = static_cast<int>(rows.size());
   typename ConstraintQrFor<M>::Stack A(J_h_x.cols(), nh + k);
   A.leftCols(nh) = J_h_x.transpose();
-  for (int j = 0; j < k; ++j) A.col(nh + j) = J_g_x.row(rows[j]).transpose();
+  // (Fixed zero-row matrices make Eigen reject row access at compile time, hence the guard.)
+  if constexpr (M::kNumInequalities != 0) {
+    for (int j = 0; j < k; ++j) A.col(nh + j) = J_g_x.row(rows[j]).transpose();
+  }
   return A;
 }
 
@@ -106,9 +107,11 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
   const int ng = static_cast<int>(ts->g.size());
   int na = 0;
   IndexList<M::kNumInequalities> active(ng);
-  for (int i = 0; i < ng; ++i) {
-    const double scale = std::max(1.0, ts->J_g_x.row(i).norm());
-    if (ts->g[i] <= tol.active * scale) active[na++] = i;
+  if constexpr (M::kNumInequalities != 0) {
+    for (int i = 0; i < ng; ++i) {
+      const double scale = std::max(1.0, ts->J_g_x.row(i).norm());
+      if (ts->g[i] <= tol.active * scale) active[na++] = i;
+    }
   }
   // Carry the cone warm start over by constraint index.
   FlagList<M::kNumInequalities> warm(na);
@@ -128,7 +131,9 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
   ts->status = qr.full_rank() ? FrameStatus::kOk : FrameStatus::kActiveRankDeficient;
   qr.NullSpace(nh, &ts->basis);
   ts->cone.resize(na, ts->basis.cols());
-  for (int k = 0; k < na; ++k) ts->cone.row(k) = ts->J_g_x.row(ts->active[k]) * ts->basis;
+  if constexpr (M::kNumInequalities != 0) {
+    for (int k = 0; k < na; ++k) ts->cone.row(k) = ts->J_g_x.row(ts->active[k]).lazyProduct(ts->basis);
+  }
   return ts->status;
 }
 

@@ -6,9 +6,8 @@
 #include <cmath>
 
 #include <Eigen/Core>
-#include <Eigen/Householder>
-#include <Eigen/QR>
 
+#include "cmc/internal/small_dense.hpp"
 #include "cmc/types.hpp"
 
 namespace cmc::internal {
@@ -26,10 +25,9 @@ class ConstraintQr {
     cols_ = static_cast<int>(A.cols());
     first_dependent_ = -1;
     if (cols_ == 0) return;
-    qr_.compute(A);
-    const auto& R = qr_.matrixQR();
+    qr_.Compute(A);
     for (int j = 0; j < cols_; ++j) {
-      const double rjj = j < rows_ ? std::abs(R(j, j)) : 0.0;
+      const double rjj = j < rows_ ? std::abs(qr_.R(j, j)) : 0.0;
       if (j >= rows_ || !(rjj > rank_tol * A.col(j).norm())) {
         first_dependent_ = j;
         break;
@@ -43,46 +41,36 @@ class ConstraintQr {
   bool full_rank() const { return first_dependent_ < 0; }
 
   /// Orthonormal basis of the complement of the span of the first k columns (N x (N - k)).
+  /// Only the first k reflections act on it, so it does not depend on the later columns.
   template <int Cols>
   void NullSpace(int k, Matrix<N, Cols>* basis) const {
     const int n = rows_ - k;
-    if (cols_ == 0) {
-      basis->setIdentity(rows_, n);
-      return;
+    basis->setZero(rows_, n);
+    for (int i = 0; i < n; ++i) {
+      Vector<N> e = Vector<N>::Zero(rows_);
+      e[k + i] = 1.0;
+      if (cols_ > 0) qr_.ApplyQ(&e, k);
+      basis->col(i) = e;
     }
-    Matrix<N, Cols> E = Matrix<N, Cols>::Zero(rows_, n);
-    E.bottomRows(n).setIdentity();
-    // Only the first k reflections matter for this complement; applying all cols_ of them
-    // would rotate within it, which is harmless but wastes work.
-    *basis = qr_.householderQ().setLength(k) * E;
   }
 
   /// d = argmin |d| s.t. A^T d = rhs, for A of full column rank (the min-norm Newton step).
   Vector<N> MinNormSolve(const Coeffs& rhs) const {
     Vector<N> d = Vector<N>::Zero(rows_);
     if (cols_ == 0) return d;
-    d.head(cols_) = qr_.matrixQR()
-                        .topLeftCorner(cols_, cols_)
-                        .template triangularView<Eigen::Upper>()
-                        .transpose()
-                        .solve(rhs);
-    return qr_.householderQ() * d;
+    d.head(cols_) = qr_.SolveRt(rhs, cols_);
+    qr_.ApplyQ(&d);
+    return d;
   }
 
   /// c = argmin |A c - s| (least-squares multipliers), for A of full column rank.
   Coeffs LeastSquares(const Vector<N>& s) const {
-    Coeffs c(cols_);
-    if (cols_ == 0) return c;
-    const Vector<N> qts = qr_.householderQ().adjoint() * s;
-    c = qr_.matrixQR()
-            .topLeftCorner(cols_, cols_)
-            .template triangularView<Eigen::Upper>()
-            .solve(qts.head(cols_));
-    return c;
+    if (cols_ == 0) return Coeffs(0);
+    return qr_.LeastSquares(s);
   }
 
  private:
-  Eigen::HouseholderQR<Stack> qr_;
+  HouseholderQr<N, MaxK> qr_;
   int rows_ = 0;
   int cols_ = 0;
   int first_dependent_ = -1;

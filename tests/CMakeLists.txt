@@ -1,0 +1,60 @@
+find_package(Catch2 2 REQUIRED)
+include(CTest)
+include(Catch)
+
+# One binary, several translation units (they compile in parallel with -j2; the Catch2 main is
+# its own TU because it is the slowest one).
+add_executable(cmc_tests
+  main.cpp
+  functor_test.cpp
+  qp_test.cpp
+  manifold_test.cpp
+  gradient_descent_test.cpp)
+target_link_libraries(cmc_tests PRIVATE cmc::cmc Catch2::Catch2)
+cmc_warnings(cmc_tests)
+catch_discover_tests(cmc_tests)
+
+# Misuse must fail to compile with a message that starts with "cmc:". Each case is a target
+# excluded from the default build; the test builds it and expects the message.
+set(CMC_COMPILE_FAIL_CASES
+  missing_sizes "cmc: a functor must declare"
+  wrong_signature "cmc: the functor needs"
+  not_a_template "cmc: the call operator must be a template"
+  mismatched_inputs "cmc: every functor of one Cmc takes the whole point"
+  wrong_cost_size "cmc: the cost's kInputSize must equal")
+list(LENGTH CMC_COMPILE_FAIL_CASES n)
+math(EXPR last "${n} - 1")
+foreach(i RANGE 0 ${last} 2)
+  math(EXPR j "${i} + 1")
+  list(GET CMC_COMPILE_FAIL_CASES ${i} name)
+  list(GET CMC_COMPILE_FAIL_CASES ${j} message)
+  add_executable(compile_fail_${name} EXCLUDE_FROM_ALL compile_fail/${name}.cpp)
+  target_link_libraries(compile_fail_${name} PRIVATE cmc::cmc)
+  add_test(NAME compile_fail.${name}
+    COMMAND ${CMAKE_COMMAND} --build ${CMAKE_BINARY_DIR} --target compile_fail_${name})
+  set_tests_properties(compile_fail.${name} PROPERTIES
+    PASS_REGULAR_EXPRESSION "${message}" LABELS compile_fail)
+endforeach()
+
+# Every public header compiles on its own.
+if(CMC_HEADER_CHECK)
+  file(GLOB cmc_public_headers RELATIVE ${PROJECT_SOURCE_DIR}/include
+       ${PROJECT_SOURCE_DIR}/include/cmc/*.hpp)
+  set(header_sources "")
+  foreach(h ${cmc_public_headers})
+    if(h STREQUAL "cmc/slsqp_projection.hpp" AND NOT NLopt_FOUND)
+      continue()
+    endif()
+    string(MAKE_C_IDENTIFIER ${h} id)
+    set(src ${CMAKE_CURRENT_BINARY_DIR}/header_check/${id}.cpp)
+    file(WRITE ${src}.in "#include <${h}>\n#include <${h}>  // include guard works\n")
+    configure_file(${src}.in ${src} COPYONLY)
+    list(APPEND header_sources ${src})
+  endforeach()
+  add_library(cmc_header_check OBJECT ${header_sources})
+  target_link_libraries(cmc_header_check PRIVATE cmc::cmc)
+  if(NLopt_FOUND)
+    target_link_libraries(cmc_header_check PRIVATE NLopt::nlopt)
+  endif()
+  cmc_warnings(cmc_header_check)
+endif()
