@@ -219,9 +219,15 @@ TEST_CASE("projection from far away and from the sphere's centre", "[manifold]")
   CHECK((y - Vector<3>(30, -40, 10).normalized()).norm() < 1e-9);
   REQUIRE(m.Project(cmc::NewtonProjection{}, Vector<3>(0.3, 0.4, -2), &y).ok());
   CHECK((y - Vector<3>(0.6, 0.8, 0)).norm() < 1e-9);
-  // At the centre grad h = 0: rank-deficient, reported (not a NaN point).
-  const cmc::RetractionResult r = m.Project(cmc::NewtonProjection{}, Vector<3>(0, 0, 0), &y);
-  CHECK(r.status == cmc::RetractionStatus::kRankDeficient);
+  // At the centre grad h = 0 and every point of M is a nearest point: the projection must step
+  // off the singular point (downhill for the given direction) and land on M at distance 1.
+  const Vector<3> downhill(0.3, -0.2, 0.5);
+  const cmc::RetractionResult r =
+      m.Project(cmc::NewtonProjection{}, Vector<3>(0, 0, 0), &y, &downhill);
+  REQUIRE(r.ok());
+  CHECK(std::abs(y.norm() - 1.0) < 1e-10);
+  CHECK(y[2] >= -1e-10);
+  CHECK(y.dot(downhill) > 0.0);
 }
 
 TEST_CASE("constraint NaN and false are statuses in frames and retractions", "[bad-input]") {

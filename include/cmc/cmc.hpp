@@ -39,6 +39,7 @@
 #include "cmc/cost.hpp"
 #include "cmc/functor.hpp"
 #include "cmc/gradient_descent.hpp"
+#include "cmc/levenberg_marquardt.hpp"
 #include "cmc/manifold.hpp"
 #include "cmc/newton_projection.hpp"
 #include "cmc/product.hpp"
@@ -48,4 +49,5 @@
 #include "cmc/solver_summary.hpp"
 #include "cmc/tangent_space.hpp"
 #include "cmc/tolerances.hpp"
+#include "cmc/trust_region_newton.hpp"
 #include "cmc/types.hpp"

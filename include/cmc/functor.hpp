@@ -24,10 +24,14 @@
 // Run-time sizes: declare kInputSize and/or kOutputSize = cmc::Dynamic and add the member
 // functions `int input_size() const` / `int output_size() const`; the call operator then takes
 // cmc::Vector<cmc::Dynamic, T>. cmc::AsDynamic(f) turns any fixed-size functor into such a one.
+// Optional: a member `bool Jacobian(const Vector<In>& x, Vector<Out>& y, Matrix<Out, In>& J)
+// const` replaces AD by an analytic Jacobian, and `static constexpr int kMaxInputSize` bounds a
+// run-time input size so that AD derivatives live on the stack.
 // Common mistake: writing `std::sqrt(x[0])` inside the operator; that does not accept a Jet.
 // Write `using std::sqrt; sqrt(x[0])` instead.
 #pragma once
 
+#include <limits>
 #include <type_traits>
 #include <utility>
 
@@ -64,6 +68,28 @@ template <class F, class = void>
 struct HasOutputSize : std::false_type {};
 template <class F>
 struct HasOutputSize<F, std::void_t<decltype(F::kOutputSize)>> : std::true_type {};
+
+// Optional analytic Jacobian: bool Jacobian(const Vector<In>& x, Vector<Out>& y,
+// Matrix<Out, In>& J_y_x) const. When present cmc calls it instead of differentiating.
+template <class F, int In, int Out, class = void>
+struct HasAnalyticJacobian : std::false_type {};
+template <class F, int In, int Out>
+struct HasAnalyticJacobian<
+    F, In, Out,
+    std::void_t<decltype(std::declval<const F&>().Jacobian(
+        std::declval<const Vector<In>&>(), std::declval<Vector<Out>&>(),
+        std::declval<Matrix<Out, In>&>()))>> : std::true_type {};
+
+// Optional bound on a run-time input size: `static constexpr int kMaxInputSize = 16;` makes the
+// AD derivative vectors bounded (stack storage) instead of heap-allocated.
+template <class F, class = void>
+struct MaxInputSizeOf {
+  static constexpr int value = F::kInputSize;
+};
+template <class F>
+struct MaxInputSizeOf<F, std::void_t<decltype(F::kMaxInputSize)>> {
+  static constexpr int value = F::kInputSize == Dynamic ? F::kMaxInputSize : F::kInputSize;
+};
 
 template <class F, class T, int In, int Out>
 using CallResult = decltype(std::declval<const F&>()(std::declval<const Vector<In, T>&>(),
@@ -140,10 +166,18 @@ EvalStatus EvaluateJacobian(const F& f, const Vector<FunctorTraits<F>::kInputSiz
                                 J_y_x) {
   constexpr int In = FunctorTraits<F>::kInputSize;
   constexpr int Out = FunctorTraits<F>::kOutputSize;
-  using J = Jet<In>;
   const int n = InputSize(f);
   const int m = OutputSize(f);
   if (x.size() != n) return EvalStatus::kWrongSize;
+  if constexpr (internal::HasAnalyticJacobian<F, In, Out>::value) {
+    y->setConstant(m, std::numeric_limits<double>::quiet_NaN());
+    J_y_x->setConstant(m, n, std::numeric_limits<double>::quiet_NaN());
+    if (!f.Jacobian(x, *y, *J_y_x)) return EvalStatus::kFunctorFailed;
+    if (y->size() != m || J_y_x->rows() != m || J_y_x->cols() != n) return EvalStatus::kWrongSize;
+    return y->allFinite() && J_y_x->allFinite() ? EvalStatus::kOk : EvalStatus::kNonFinite;
+  }
+  constexpr int MaxIn = internal::MaxInputSizeOf<F>::value;
+  using J = Eigen::AutoDiffScalar<Eigen::Matrix<double, In, 1, Eigen::ColMajor, MaxIn, 1>>;
   Vector<In, J> xa(n);
   for (int i = 0; i < n; ++i) xa[i] = J(x[i], n, i);
   Vector<Out, J> ya(m);

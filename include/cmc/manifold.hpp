@@ -110,6 +110,15 @@ EvalStatus EvaluateStack(const Tuple& fs, const X& x, Y* y, Jac* J, int rows) {
   return status;
 }
 
+template <class Policy, class M, class = void>
+struct HasDescentProject : std::false_type {};
+template <class Policy, class M>
+struct HasDescentProject<Policy, M,
+                         std::void_t<decltype(std::declval<const Policy&>().Project(
+                             std::declval<const M&>(), std::declval<const typename M::Point&>(),
+                             std::declval<typename M::Point*>(),
+                             std::declval<const typename M::Point*>()))>> : std::true_type {};
+
 }  // namespace internal
 
 template <class Eqs, class Ineqs = Inequalities<>>
@@ -218,18 +227,68 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
   }
 
   /// theta = argmin_{theta in Omega} |theta - d|^2 (eq. 10 with d = -B^T grad f gives the
-  /// steepest feasible descent direction). Updates the frame's warm start.
+  /// steepest feasible descent direction). Updates the frame's warm start and stores the
+  /// multipliers (theta = d + K^T mu) in frame->cone_multipliers.
   QpInfo ProjectOntoCone(Frame* frame, const Tangent& d, Tangent* theta) const {
     if constexpr (kNumInequalities == 0) {
-      (void)frame;
       *theta = d;
       return QpInfo{};
     } else {
       if (frame->active.size() == 0) {
         *theta = d;
+        frame->cone_multipliers.resize(0);
         return QpInfo{};
       }
-      return cmc::ProjectOntoCone(frame->cone, d, theta, &frame->cone_working_set);
+      return cmc::ProjectOntoCone(frame->cone, d, theta, &frame->cone_working_set,
+                                  &frame->cone_multipliers);
+    }
+  }
+
+  /// nu = argmin |J_h^T nu - (grad - J_g(active)^T mu)| with mu = frame->cone_multipliers
+  /// (call after ProjectOntoCone of -B^T grad): the KKT multiplier estimates at the frame.
+  void EstimateEqualityMultipliers(Frame* frame, const Point& grad) const {
+    Point w = grad;
+    if constexpr (kNumInequalities != 0) {
+      for (int k = 0; k < frame->cone_multipliers.size(); ++k)
+        w -= frame->cone_multipliers[k] * frame->J_g_x.row(frame->active[k]).transpose();
+    }
+    frame->equality_multipliers.setZero(num_equalities_);
+    if (num_equalities_ == 0) return;
+    internal::ConstraintQrFor<Cmc> qr;
+    qr.Compute(internal::StackGradients<Cmc>(frame->J_h_x, frame->J_g_x, IndexList<0>(0)),
+               0.0);
+    frame->equality_multipliers = qr.LeastSquares(w);
+  }
+
+  /// J_h(y)^T nu + J_g(y)(active)^T mu with the frame's multipliers, at any point y.
+  EvalStatus ConstraintGradientTimesMultipliers(const Frame& frame, const Point& y,
+                                                Point* out) const {
+    EqualityValues h;
+    InequalityValues g;
+    EqualityJacobian Jh;
+    InequalityJacobian Jg;
+    const EvalStatus s = EvaluateJacobians(y, &h, &g, &Jh, &Jg);
+    if (s != EvalStatus::kOk) return s;
+    *out = Point::Zero(y.size());
+    if (num_equalities_ > 0 && frame.equality_multipliers.size() == num_equalities_)
+      *out += Jh.transpose().lazyProduct(frame.equality_multipliers);
+    if constexpr (kNumInequalities != 0) {
+      for (int k = 0; k < frame.cone_multipliers.size(); ++k)
+        *out += frame.cone_multipliers[k] * Jg.row(frame.active[k]).transpose();
+    }
+    return EvalStatus::kOk;
+  }
+
+  /// Writes every inequality linearized in tangent coordinates, g + (J_g B) theta >= 0, into
+  /// rows [row, row + ng) and columns [col, col + n) of *G (pre-sized, zero elsewhere) and *g.
+  template <class GMat, class GVec>
+  void InequalityRows(const Frame& frame, int row, int col, GMat* G, GVec* g) const {
+    if constexpr (kNumInequalities != 0) {
+      const int ng = num_inequalities_;
+      G->block(row, col, ng, frame.basis.cols()) = frame.J_g_x.lazyProduct(frame.basis);
+      g->segment(row, ng) = frame.g;
+    } else {
+      (void)frame, (void)row, (void)col, (void)G, (void)g;
     }
   }
 
@@ -245,9 +304,17 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     return policy.Retract(*this, frame, v, y);
   }
 
+  /// y = the nearest feasible point to z. `descent` (optional, e.g. -grad f at z) lets a policy
+  /// that has to leave a singular point (where the Jacobian loses rank) leave downhill.
   template <class Policy>
-  RetractionResult Project(const Policy& policy, const Point& z, Point* y) const {
-    return policy.Project(*this, z, y);
+  RetractionResult Project(const Policy& policy, const Point& z, Point* y,
+                           const Point* descent = nullptr) const {
+    if constexpr (internal::HasDescentProject<Policy, Cmc>::value) {
+      return policy.Project(*this, z, y, descent);
+    } else {
+      (void)descent;
+      return policy.Project(*this, z, y);
+    }
   }
 
  private:

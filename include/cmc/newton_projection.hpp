@@ -43,7 +43,8 @@ class NewtonProjection {
  public:
   struct Options {
     Tolerances tolerances;          // feasibility is the certificate; rank for the QR
-    int max_iterations = 50;        // SQP iterations per projection
+    int max_iterations = 50;        // SQP iterations per retraction
+    int max_project_iterations = 500;  // per Project (a feasible start may be far from M)
     double step_tolerance = 1e-13;  // converged when |d| <= step_tolerance * (1 + |y|)
     int max_backtracks = 30;        // halvings of one SQP step
   };
@@ -57,13 +58,17 @@ class NewtonProjection {
   template <class M>
   RetractionResult Retract(const M& cmc, const typename M::Frame& at, const typename M::Point& v,
                            typename M::Point* y) const {
-    return Solve(cmc, at.x + v, at.x, &at, y);
+    return Solve(cmc, at.x + v, at.x, &at, options_.max_iterations, y);
   }
 
   /// y = the nearest feasible point to z (a feasible start from any x0).
+  /// `descent` (optional): the direction to prefer when the iteration must step off a point
+  /// where the constraint Jacobian is singular (drivers pass -grad f at x0).
   template <class M>
-  RetractionResult Project(const M& cmc, const typename M::Point& z, typename M::Point* y) const {
-    return Solve(cmc, z, z, static_cast<const typename M::Frame*>(nullptr), y);
+  RetractionResult Project(const M& cmc, const typename M::Point& z, typename M::Point* y,
+                           const typename M::Point* descent = nullptr) const {
+    return Solve(cmc, z, z, static_cast<const typename M::Frame*>(nullptr),
+                 options_.max_project_iterations, y, descent);
   }
 
  private:
@@ -85,7 +90,9 @@ class NewtonProjection {
 
   template <class M>
   RetractionResult Solve(const M& cmc, const typename M::Point& z, const typename M::Point& start,
-                         const typename M::Frame* cached, typename M::Point* y_out) const {
+                         const typename M::Frame* cached, int max_iterations,
+                         typename M::Point* y_out,
+                         const typename M::Point* descent = nullptr) const {
     constexpr int N = M::kAmbientSize;
     constexpr int NG = M::kNumInequalities;
     using Point = typename M::Point;
@@ -118,8 +125,9 @@ class NewtonProjection {
     typename Qr::Coeffs nu;
     BoundedVector<NG> lambda = BoundedVector<NG>::Zero(ng);
     bool have_multipliers = false;
+    int perturbations = 0;
 
-    for (int it = 0; it < options_.max_iterations; ++it) {
+    for (int it = 0; it < max_iterations; ++it) {
       result.iterations = it + 1;
       const double viol = M::Violation(s.h, s.g);
       result.violation = viol;
@@ -127,8 +135,25 @@ class NewtonProjection {
       Qr qr;
       qr.Compute(internal::StackGradients<M>(s.J_h_x, s.J_g_x, none), tol.rank);
       if (!qr.full_rank()) {
-        result.status = RetractionStatus::kRankDeficient;
-        return result;
+        // Dependent equality gradients at this iterate (e.g. a start at a symmetric point):
+        // a regularized Gauss-Newton step usually moves off it. Where it does not, or where
+        // the end point itself is rank-deficient, eq. 5 fails and that is the status.
+        const Point step = RestorationStep<M>(s);
+        const bool moved = viol > tol.feasibility && step.allFinite() &&
+                           step.norm() > options_.step_tolerance * (1.0 + s.y.norm()) &&
+                           RestorationLineSearch(cmc, step, &s);
+        if (!moved) {
+          // Stuck where the violation is stationary and the Jacobian singular (a symmetric
+          // start such as x = 0 with h = 3 x1 - 2 x2^2 - 7): first-order steps cannot leave, so
+          // step a little along the null space of the Jacobian, a bounded number of times.
+          if (viol <= tol.feasibility || perturbations >= 2 || !PerturbAlongNullSpace(cmc, descent, &s)) {
+            result.status = RetractionStatus::kRankDeficient;
+            return result;
+          }
+          ++perturbations;
+        }
+        have_multipliers = false;
+        continue;
       }
       // Linearized projection in null-space form: d = d_p + Nb w with J_h d_p = -h (min-norm).
       Matrix<N, M::kTangentSize> Nb;
@@ -193,7 +218,13 @@ class NewtonProjection {
         double mult = ng > 0 ? lambda.cwiseAbs().maxCoeff() : 0.0;
         if (nh > 0) mult = std::max(mult, nu.cwiseAbs().maxCoeff());
         have_multipliers = std::isfinite(mult);
-        if (have_multipliers) rho = std::max(rho, 2.0 * mult + 1e-8);
+        // rho only needs to exceed the current multipliers; letting it fall back when they
+        // shrink (after a near-singular start inflated them) keeps the merit from rejecting
+        // every step that trades violation for distance.
+        if (have_multipliers) {
+          const double needed = 2.0 * mult + 1e-8;
+          rho = rho > 10.0 * needed ? needed : std::max(rho, needed);
+        }
       } else {
         have_multipliers = false;
       }
@@ -251,6 +282,9 @@ class NewtonProjection {
         phi = merit(trial, &ht, &gt);
         accepted = phi <= phi0 + 1e-4 * alpha * std::min(slope, 0.0);
       }
+#ifdef CMC_TRACE_PROJECTION
+      std::fprintf(stderr, "proj it %d viol %.3e |d| %.3e restoration %d rho %.3e phi0 %.6e slope %.3e accepted %d y0 %.6g %.6g %.6g\n", it, viol, dnorm, (int)restoration, rho, phi0, slope, (int)accepted, s.y[0], s.y.size() > 1 ? s.y[1] : 0.0, s.y.size() > 2 ? s.y[2] : 0.0);
+#endif
       if (!accepted) {
         // No decrease along d: either already at the projection (up to round-off) or stuck.
         if (viol <= tol.feasibility) {
@@ -308,6 +342,60 @@ class NewtonProjection {
     return 0.5 * (C + C.transpose());
   }
 
+  // y += delta p with p a unit vector orthogonal to every constraint gradient (the projection of
+  // a fixed vector onto the null space of J); false when there is no such direction.
+  template <class M>
+  bool PerturbAlongNullSpace(const M& cmc, const typename M::Point* descent, State<M>* s) const {
+    constexpr int MaxK = internal::SizeAdd(M::kNumEqualities, M::kNumInequalities);
+    const int nh = static_cast<int>(s->h.size());
+    const int n = static_cast<int>(s->y.size());
+    MatrixMax<Dynamic, M::kAmbientSize, MaxK, M::kAmbientSize> J = s->J_h_x;
+    BoundedMatrix<MaxK, MaxK> JJt = J.lazyProduct(J.transpose());
+    JJt.diagonal().array() += 1e-9 * std::max(1.0, nh > 0 ? JJt.diagonal().maxCoeff() : 1.0);
+    internal::Cholesky<Dynamic, MaxK> chol;
+    if (nh > 0 && !chol.Compute(JJt)) return false;
+    for (int attempt = 0; attempt < 3; ++attempt) {
+      typename M::Point p(n);
+      if (attempt == 0) {
+        if (descent == nullptr || !descent->allFinite()) continue;
+        p = *descent;  // downhill first: of the symmetric ways out, the one the cost prefers
+      } else {
+        for (int i = 0; i < n; ++i) p[i] = (attempt == 1 || i % 2 == 0) ? 1.0 : -1.0;
+      }
+      if (nh > 0) {
+        const BoundedVector<MaxK> t = chol.Solve(BoundedVector<MaxK>(J.lazyProduct(p)));
+        p -= J.transpose().lazyProduct(t);
+      }
+      if (p.norm() < 1e-3 * std::sqrt(static_cast<double>(n)) * (attempt == 0 ? 0.0 : 1.0) ||
+          p.norm() == 0.0)
+        continue;
+      const typename M::Point y = s->y + (1e-3 * (1.0 + s->y.norm()) / p.norm()) * p;
+      if (cmc.EvaluateJacobians(y, &s->h, &s->g, &s->J_h_x, &s->J_g_x) != EvalStatus::kOk)
+        return false;
+      s->y = y;
+      return true;
+    }
+    return false;
+  }
+
+  // Backtracking on the l1 violation along a restoration step; updates s on success.
+  template <class M>
+  bool RestorationLineSearch(const M& cmc, const typename M::Point& step, State<M>* s) const {
+    const double v0 = L1(s->h, s->g);
+    typename M::EqualityValues h;
+    typename M::InequalityValues g;
+    double alpha = 1.0;
+    for (int k = 0; k <= options_.max_backtracks; ++k, alpha *= 0.5) {
+      const typename M::Point trial = s->y + alpha * step;
+      if (cmc.Evaluate(trial, &h, &g) != EvalStatus::kOk) continue;
+      if (L1(h, g) < (1.0 - 1e-4 * alpha) * v0) {
+        s->y = trial;
+        return cmc.EvaluateJacobians(s->y, &s->h, &s->g, &s->J_h_x, &s->J_g_x) == EvalStatus::kOk;
+      }
+    }
+    return false;
+  }
+
   // Min-norm Gauss-Newton step on the equalities and the violated inequalities, regularized
   // so that it exists when their gradients are dependent.
   template <class M>
@@ -331,7 +419,9 @@ class NewtonProjection {
       }
     }
     BoundedMatrix<MaxK, MaxK> JJt = J.lazyProduct(J.transpose());
-    const double mu = 1e-12 * std::max(1.0, JJt.diagonal().maxCoeff());
+    // Regularization large enough that dependent rows give the least-squares step rather than
+    // round-off amplified by 1 / mu.
+    const double mu = 1e-9 * std::max(1.0, JJt.diagonal().maxCoeff());
     JJt.diagonal().array() += mu;
     internal::Cholesky<Dynamic, MaxK> chol;
     if (!chol.Compute(JJt)) return M::Point::Constant(s.y.size(), std::nan(""));

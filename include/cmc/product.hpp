@@ -21,6 +21,7 @@
 #include <utility>
 #include <vector>
 
+#include "cmc/functor.hpp"
 #include "cmc/qp.hpp"
 #include "cmc/retraction.hpp"
 #include "cmc/tangent_space.hpp"
@@ -48,6 +49,7 @@ class Euclidean {
   int ambient_size() const { return size_; }
   int tangent_size() const { return size_; }
   int num_inequalities() const { return 0; }
+  int num_equalities() const { return 0; }
   bool IsValid(std::string* why = nullptr) const {
     if (size_ > 0 && (N == Dynamic || size_ == N)) return true;
     if (why != nullptr) *why = "cmc: Euclidean block with a non-positive size";
@@ -68,6 +70,13 @@ class Euclidean {
   }
   template <class Out>
   void AppendActiveSet(const Frame&, int, Out*) const {}
+  void EstimateEqualityMultipliers(Frame*, const Point&) const {}
+  EvalStatus ConstraintGradientTimesMultipliers(const Frame&, const Point& y, Point* out) const {
+    *out = Point::Zero(y.size());
+    return EvalStatus::kOk;
+  }
+  template <class GMat, class GVec>
+  void InequalityRows(const Frame&, int, int, GMat*, GVec*) const {}
   template <class Policy>
   RetractionResult Retract(const Policy&, const Frame& frame, const Point& v, Point* y) const {
     RetractionResult r;
@@ -79,7 +88,8 @@ class Euclidean {
     return r;
   }
   template <class Policy>
-  RetractionResult Project(const Policy&, const Point& z, Point* y) const {
+  RetractionResult Project(const Policy&, const Point& z, Point* y,
+                           const Point* = nullptr) const {
     RetractionResult r;
     if (!z.allFinite()) {
       r.status = RetractionStatus::kEvaluationFailed;
@@ -195,6 +205,44 @@ class Composite {
     return v;
   }
 
+  template <class F, class P>
+  void EstimateEqualityMultipliers(F* frame, const P& grad) const {
+    self().ForEach([&](auto i, const auto& m, const Offsets& o) {
+      using Mi = std::decay_t<decltype(m)>;
+      const typename Mi::Point gi = Segment<Mi::kAmbientSize>(grad, o.ambient, m.ambient_size());
+      m.EstimateEqualityMultipliers(&Derived::Get(*frame, i), gi);
+    });
+  }
+
+  template <class F, class P>
+  EvalStatus ConstraintGradientTimesMultipliers(const F& frame, const P& y, P* out) const {
+    EvalStatus status = EvalStatus::kOk;
+    out->setZero(self().ambient_size());
+    self().ForEach([&](auto i, const auto& m, const Offsets& o) {
+      using Mi = std::decay_t<decltype(m)>;
+      if (status != EvalStatus::kOk) return;
+      const typename Mi::Point yi = Segment<Mi::kAmbientSize>(y, o.ambient, m.ambient_size());
+      typename Mi::Point oi;
+      status = m.ConstraintGradientTimesMultipliers(Derived::Get(frame, i), yi, &oi);
+      if (status == EvalStatus::kOk)
+        Segment<Mi::kAmbientSize>(*out, o.ambient, m.ambient_size()) = oi;
+    });
+    return status;
+  }
+
+  template <class F, class GMat, class GVec>
+  void InequalityRows(const F& frame, int row, int col, GMat* G, GVec* g) const {
+    self().ForEach([&](auto i, const auto& m, const Offsets& o) {
+      m.InequalityRows(Derived::Get(frame, i), row + o.inequality, col + o.tangent, G, g);
+    });
+  }
+
+  int num_equalities() const {
+    int total = 0;
+    self().ForEach([&](auto, const auto& m, const Offsets&) { total += m.num_equalities(); });
+    return total;
+  }
+
   template <class F, class Out>
   void AppendActiveSet(const F& frame, int offset, Out* out) const {
     self().ForEach([&](auto i, const auto& m, const Offsets& o) {
@@ -219,15 +267,17 @@ class Composite {
   }
 
   template <class Policy, class P>
-  RetractionResult Project(const Policy& policy, const P& z, P* y) const {
+  RetractionResult Project(const Policy& policy, const P& z, P* y,
+                           const P* descent = nullptr) const {
     RetractionResult total;
     P out(self().ambient_size());
     self().ForEach([&](auto, const auto& m, const Offsets& o) {
       using Mi = std::decay_t<decltype(m)>;
       if (!total.ok()) return;
       const typename Mi::Point zi = Segment<Mi::kAmbientSize>(z, o.ambient, m.ambient_size());
-      typename Mi::Point yi;
-      total.Merge(m.Project(policy, zi, &yi));
+      typename Mi::Point yi, di;
+      if (descent != nullptr) di = Segment<Mi::kAmbientSize>(*descent, o.ambient, m.ambient_size());
+      total.Merge(m.Project(policy, zi, &yi, descent != nullptr ? &di : nullptr));
       if (total.ok()) Segment<Mi::kAmbientSize>(out, o.ambient, m.ambient_size()) = yi;
     });
     if (total.ok()) *y = out;

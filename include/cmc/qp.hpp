@@ -188,11 +188,18 @@ QpInfo ProjectOntoCone(const KMat& K, const DVec& d, TVec* theta, Mask* active,
   constexpr int MaxRows = KMat::MaxRowsAtCompileTime;
   BoundedVector<MaxRows> mu;
   const Vector<DVec::RowsAtCompileTime> f = -d;
+  // Unit-norm rows (the same cone) so that the NNLS tolerance treats every constraint alike.
+  const int m = static_cast<int>(K.rows());
+  BoundedVector<MaxRows> scale(m);
+  for (int i = 0; i < m; ++i) {
+    const double norm = K.row(i).norm();
+    scale[i] = norm > 0.0 ? 1.0 / norm : 1.0;
+  }
   const MatrixMax<KMat::ColsAtCompileTime, Dynamic, KMat::MaxColsAtCompileTime, MaxRows>
-      Et = K.transpose();
+      Et = K.transpose() * scale.asDiagonal();
   QpInfo info = Nnls(Et, f, &mu, active);
-  *theta = d + K.transpose().lazyProduct(mu);
-  if (multipliers != nullptr) *multipliers = mu;
+  *theta = d + Et.lazyProduct(mu);
+  if (multipliers != nullptr) *multipliers = mu.cwiseProduct(scale);
   return info;
 }
 
@@ -207,9 +214,16 @@ QpInfo SolveLeastDistance(const GMat& G, const BVec& b, UVec* u, Mask* active,
   const int p = static_cast<int>(G.cols());
   const int m = static_cast<int>(G.rows());
   using EMat = MatrixMax<internal::SizeAdd(P, 1), Dynamic, internal::SizeAdd(MaxP, 1), MaxM>;
+  // Rows scaled to unit norm: the same feasible set, but a badly scaled constraint (gradient
+  // 1e-4, say) is no longer below the NNLS tolerance set by the others.
+  BoundedVector<MaxM> scale(m);
+  for (int i = 0; i < m; ++i) {
+    const double norm = G.row(i).norm();
+    scale[i] = norm > 0.0 ? 1.0 / norm : 1.0;
+  }
   EMat E(p + 1, m);
-  E.topRows(p) = G.transpose();
-  E.row(p) = b.transpose();
+  E.topRows(p) = G.transpose() * scale.asDiagonal();
+  E.row(p) = b.cwiseProduct(scale).transpose();
   Vector<internal::SizeAdd(P, 1)> f = Vector<internal::SizeAdd(P, 1)>::Zero(p + 1);
   f[p] = 1.0;
   BoundedVector<MaxM> mu;
@@ -223,7 +237,7 @@ QpInfo SolveLeastDistance(const GMat& G, const BVec& b, UVec* u, Mask* active,
     return info;
   }
   *u = -r.head(p) / r[p];
-  if (lambda != nullptr) *lambda = mu / (-r[p]);
+  if (lambda != nullptr) *lambda = mu.cwiseProduct(scale) / (-r[p]);
   return info;
 }
 

@@ -15,7 +15,8 @@ namespace cmc {
 
 enum class TerminationType {
   kConvergence,        // stationarity: |Proj_Omega(-B^T grad f)| <= gradient_tolerance (eq. 10)
-  kFunctionTolerance,  // an accepted step changed f by <= function_tolerance * max(1, |f|)
+  kFunctionTolerance,  // an accepted step changed f by <= function_tolerance * max(1, |f|), or
+                       // (trust-region drivers) moved x by <= step_tolerance * (1 + |x|)
   kMaxIterations,      // max_iterations accepted steps were taken
   kLineSearchFailed,   // no step gave sufficient decrease with a successful retraction
                        // within the allowed step reductions; x is the last feasible iterate

@@ -67,6 +67,11 @@ struct TangentSpace {
   BoundedRowsMatrix<NG, n> cone;      // K = J_g_x(active, :) * B
   // Warm start of the cone QP: which of `active` had a positive multiplier last time.
   FlagList<NG> cone_working_set;
+  // Multipliers of the last cone projection (one per entry of `active`, >= 0) and the
+  // least-squares equality multipliers that go with them (EstimateEqualityMultipliers):
+  // grad f ~ J_h^T nu + J_g(active)^T mu. The Newton driver's Lagrangian uses them.
+  BoundedVector<NG> cone_multipliers;
+  Vector<NH> equality_multipliers;
   FrameStatus status = FrameStatus::kEvaluationFailed;
 };
 

@@ -29,7 +29,7 @@ class Stopwatch {
 // Checks sizes and projects x onto M when it is infeasible. Returns false with the summary
 // filled in when the solve cannot start.
 template <class M, class Cost, class Policy>
-bool PrepareStart(const M& manifold, const Cost&, const Policy& policy, const Tolerances& tol,
+bool PrepareStart(const M& manifold, const Cost& cost, const Policy& policy, const Tolerances& tol,
                   typename M::Point* x, Summary* summary, const Stopwatch& clock) {
   static_assert(kCostInputSize<Cost> == M::kAmbientSize || kCostInputSize<Cost> == Dynamic ||
                     M::kAmbientSize == Dynamic,
@@ -53,7 +53,12 @@ bool PrepareStart(const M& manifold, const Cost&, const Policy& policy, const To
   summary->start_violation = v0;
   if (v0 > tol.feasibility) {
     typename M::Point y = *x;
-    const RetractionResult r = manifold.Project(policy, *x, &y);
+    // -grad f at x0 tells the projection which way to leave a singular start, if it must.
+    double f0;
+    typename M::Point grad0;
+    const bool have_grad = EvaluateCostGradient(cost, *x, &f0, &grad0) == EvalStatus::kOk;
+    if (have_grad) grad0 = -grad0;
+    const RetractionResult r = manifold.Project(policy, *x, &y, have_grad ? &grad0 : nullptr);
     summary->projection_time_s = clock.seconds();
     if (!r.ok()) {
       summary->termination = TerminationType::kInfeasibleStart;

@@ -1,0 +1,240 @@
+// cmc/internal/trust_region_core.hpp: the damped (Levenberg-Marquardt style) trust-region loop
+// shared by cmc::LevenbergMarquardt (Gauss-Newton model) and cmc::TrustRegionNewton (Hessian of
+// the Lagrangian). A Model computes f, grad f and the tangent-space model Hessian A at x; the
+// loop does the rest:
+//   step    theta = argmin d.theta + 0.5 theta^T (A + lambda I) theta
+//                   s.t. g_i + (J_g B)_i theta >= 0 for every inequality  (active ones: the
+//                   tangent cone, so an active constraint is released exactly when its QP
+//                   multiplier would be negative; inactive ones: their linearization)
+//   retract y = R_x(B theta) with the chosen policy (failure = rejection)
+//   ratio   rho = (f(x) - f(y)) / (-(d.theta + 0.5 theta^T A theta)); accept when rho > eta
+//   damping lambda *= max(1/3, 1 - (2 rho - 1)^3) on success, *= nu (nu doubling) on rejection
+// Stationarity is tested on the cone-projected gradient |Proj_Omega(-B^T grad f)|.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "cmc/callbacks.hpp"
+#include "cmc/cost.hpp"
+#include "cmc/internal/driver_common.hpp"
+#include "cmc/qp.hpp"
+#include "cmc/solver_summary.hpp"
+#include "cmc/tolerances.hpp"
+
+namespace cmc {
+
+/// Options of the trust-region drivers (LevenbergMarquardt, TrustRegionNewton).
+struct TrustRegionOptions {
+  int max_iterations = 200;             // accepted and rejected steps together
+  double gradient_tolerance = 1e-10;    // on |Proj_Omega(-B^T grad f)|
+  double function_tolerance = 1e-15;    // relative decrease of f on an accepted step
+  double step_tolerance = 1e-14;        // an accepted |y - x| <= step_tolerance (1 + |x|) stops
+  double initial_damping = 1e-6;        // lambda_0, relative to max(1, max diag A)
+  double min_damping = 1e-14;           // relative floor
+  double max_damping = 1e12;            // relative cap: above it the solve stops
+  double min_ratio = 1e-4;              // eta: accept a step when rho > eta
+  Tolerances tolerances;
+
+  bool IsValid(std::string* why = nullptr) const {
+    auto fail = [&](const char* m) {
+      if (why != nullptr) *why = m;
+      return false;
+    };
+    if (max_iterations < 0) return fail("max_iterations must be >= 0");
+    if (!(gradient_tolerance >= 0.0)) return fail("gradient_tolerance must be >= 0");
+    if (!(function_tolerance >= 0.0)) return fail("function_tolerance must be >= 0");
+    if (!(step_tolerance >= 0.0)) return fail("step_tolerance must be >= 0");
+    if (!(min_damping > 0.0 && min_damping <= initial_damping && initial_damping <= max_damping))
+      return fail("need 0 < min_damping <= initial_damping <= max_damping");
+    if (!(min_ratio >= 0.0 && min_ratio < 0.25)) return fail("min_ratio must be in [0, 0.25)");
+    return tolerances.IsValid(why);
+  }
+};
+
+namespace internal {
+
+template <class Model, class Retraction>
+class TrustRegionDriver {
+ public:
+  TrustRegionOptions options;
+  Retraction retraction;
+
+  template <class M, class Cost, class... Callbacks>
+  Summary Solve(const M& manifold, const Cost& cost, typename M::Point* x,
+                Callbacks&&... callbacks) const {
+    using Point = typename M::Point;
+    using Tangent = typename M::Tangent;
+    constexpr int n_max = M::kTangentSize;
+    constexpr int ng_max = M::kNumInequalities;
+    using Square = Matrix<n_max, n_max>;
+    Stopwatch clock;
+    Summary summary;
+    summary.solver = Model::kName;
+    std::string why;
+    if (!options.IsValid(&why)) {
+      summary.termination = TerminationType::kInvalidInput;
+      summary.message = why;
+      return summary;
+    }
+    if (!PrepareStart(manifold, cost, retraction, options.tolerances, x, &summary, clock)) {
+      summary.total_time_s = clock.seconds();
+      return summary;
+    }
+    const Model model;
+    const int n = manifold.tangent_size();
+    const int ng = manifold.num_inequalities();
+
+    typename M::Frame frame{};
+    double f = 0.0;
+    Point grad;
+    Tangent d, theta_cone;
+    Square A;
+    BoundedRowsMatrix<ng_max, n_max> G;
+    BoundedVector<ng_max> gvals;
+    int num_active = 0;
+
+    auto fail = [&](TerminationType t, std::string message) {
+      summary.termination = t;
+      summary.message = std::move(message);
+      return false;
+    };
+    // The CMC, the cost, its gradient and the model at *x.
+    auto linearize = [&]() {
+      if (FrameFailed(manifold.Linearize(*x, options.tolerances, &frame), &summary)) return false;
+      const EvalStatus s = model.Gradient(manifold, cost, *x, frame, &f, &grad);
+      ++summary.gradient_evaluations;
+      if (s != EvalStatus::kOk)
+        return fail(TerminationType::kEvaluationFailed,
+                    std::string("the cost at an iterate: ") + ToString(s));
+      d = manifold.ToTangent(frame, grad);
+      const QpInfo qp = manifold.ProjectOntoCone(&frame, Tangent(-d), &theta_cone);
+      if (qp.status != QpStatus::kSolved)
+        return fail(TerminationType::kQpFailed,
+                    std::string("cone projection: ") + ToString(qp.status));
+      summary.active_set.clear();
+      manifold.AppendActiveSet(frame, 0, &summary.active_set);
+      num_active = static_cast<int>(summary.active_set.size());
+      if (model.Hessian(manifold, cost, *x, grad, &frame, &A, &summary) != EvalStatus::kOk)
+        return fail(TerminationType::kEvaluationFailed, "the model Hessian could not be evaluated");
+      G.setZero(ng, n);
+      gvals.setZero(ng);
+      manifold.InequalityRows(frame, 0, 0, &G, &gvals);
+      return true;
+    };
+    auto finish = [&](TerminationType t) {
+      summary.termination = t;
+      summary.final_cost = f;
+      summary.gradient_norm = theta_cone.norm();
+      summary.total_time_s = clock.seconds();
+      return summary;
+    };
+
+    if (!linearize()) {
+      summary.total_time_s = clock.seconds();
+      return summary;
+    }
+    summary.initial_cost = f;
+    IterationSummary row;
+    row.cost = f;
+    row.gradient_norm = theta_cone.norm();
+    row.num_active = num_active;
+    row.max_violation = summary.max_violation;
+    row.time_s = clock.seconds();
+    if (!InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
+
+    auto scale_of = [&]() { return std::max(1.0, n > 0 ? A.diagonal().cwiseAbs().maxCoeff() : 1.0); };
+    double lambda = options.initial_damping * scale_of();
+    double nu = 2.0;
+    FlagList<ng_max> working;
+    Point y;
+    int inner = 0;
+    for (int k = 0;; ++k) {
+      if (theta_cone.norm() <= options.gradient_tolerance)
+        return finish(TerminationType::kConvergence);
+      if (k >= options.max_iterations) return finish(TerminationType::kMaxIterations);
+      const double scale = scale_of();
+      if (lambda > options.max_damping * scale) {
+        summary.message = "damping exceeded max_damping: no acceptable step";
+        return finish(TerminationType::kLineSearchFailed);
+      }
+
+      // Damped step QP; theta = 0 is feasible (g >= 0 up to the feasibility tolerance).
+      Square H = A;
+      H.diagonal().array() += lambda;
+      const BoundedVector<ng_max> b = -gvals.cwiseMax(0.0);
+      Tangent theta;
+      const QpInfo qp = SolveConvexQp(H, d, G, b, &theta, &working);
+      if (qp.status == QpStatus::kNumericalFailure) {  // A + lambda I not positive definite
+        lambda = std::max(lambda * nu, 1e-8 * scale);
+        nu *= 2.0;
+        continue;
+      }
+      if (qp.status != QpStatus::kSolved && qp.status != QpStatus::kMaxIterations) {
+        summary.message = std::string("step QP: ") + ToString(qp.status);
+        return finish(TerminationType::kQpFailed);
+      }
+      const double predicted = -(d.dot(theta) + 0.5 * theta.dot(A.lazyProduct(theta)));
+      const Point v = manifold.ToAmbient(frame, theta);
+      const RetractionResult r = manifold.Retract(retraction, frame, v, &y);
+      ++summary.retractions;
+      inner += r.iterations;
+      double f_new = std::numeric_limits<double>::infinity();
+      if (r.ok()) {
+        ++summary.cost_evaluations;
+        if (EvaluateCost(cost, y, &f_new) != EvalStatus::kOk)
+          f_new = std::numeric_limits<double>::infinity();
+      } else {
+        ++summary.failed_retractions;
+      }
+      const double actual = f - f_new;
+      const double rho = predicted > 0.0 ? actual / predicted : (actual > 0.0 ? 1.0 : -1.0);
+      if (!(r.ok() && std::isfinite(f_new) && rho > options.min_ratio && actual >= 0.0)) {
+        lambda = std::max(lambda * nu, options.min_damping * scale);
+        nu *= 2.0;
+        continue;
+      }
+
+      // Accepted.
+      const double t = 2.0 * rho - 1.0;
+      lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - t * t * t),
+                        options.min_damping * scale);
+      nu = 2.0;
+      row = IterationSummary{};
+      row.iteration = summary.iterations + 1;
+      row.step_norm = (y - *x).norm();
+      row.step_size = lambda;
+      row.retraction_iterations = inner;
+      row.max_violation = r.violation;
+      inner = 0;
+      summary.max_violation = std::max(summary.max_violation, r.violation);
+      const double f_old = f;
+      *x = y;
+      ++summary.iterations;
+      if (!linearize()) {
+        summary.final_cost = f_new;
+        summary.total_time_s = clock.seconds();
+        return summary;
+      }
+      row.cost = f;
+      row.cost_change = f_old - f;
+      row.gradient_norm = theta_cone.norm();
+      row.num_active = num_active;
+      row.time_s = clock.seconds();
+      if (!InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
+      if (theta_cone.norm() <= options.gradient_tolerance)
+        return finish(TerminationType::kConvergence);
+      if (std::abs(f_old - f) <= options.function_tolerance * std::max(1.0, std::abs(f_old)))
+        return finish(TerminationType::kFunctionTolerance);
+      if (row.step_norm <= options.step_tolerance * (1.0 + x->norm())) {
+        summary.message = "accepted step below step_tolerance";
+        return finish(TerminationType::kFunctionTolerance);
+      }
+    }
+  }
+};
+
+}  // namespace internal
+}  // namespace cmc

@@ -1,0 +1,60 @@
+// cmc/levenberg_marquardt.hpp: Levenberg-Marquardt on a CMC or a product of CMCs, for costs
+// f = 0.5 |r(x)|^2 (cmc::SumOfSquares): the paper's practical solver, a Gauss-Newton model in
+// tangent coordinates with damping, steps that respect the tangent cone, and retraction.
+//
+//   cmc::LevenbergMarquardt<> lm;                      // Newton-projection retraction
+//   lm.options.max_iterations = 50;
+//   cmc::Summary s = lm.Solve(chain, cmc::SumOfSquares{Residuals{}}, &x,
+//                             cmc::PrintProgress{std::cout});
+//
+// Model: A = (J_r B)^T (J_r B) with J_r the residual Jacobian (AD) and B the tangent basis;
+// the damped step, ratio test and stopping rules are in cmc/internal/trust_region_core.hpp.
+#pragma once
+
+#include "cmc/cost.hpp"
+#include "cmc/internal/trust_region_core.hpp"
+#include "cmc/newton_projection.hpp"
+
+namespace cmc {
+namespace internal {
+
+struct GaussNewtonModel {
+  static constexpr const char* kName = "levenberg-marquardt";
+
+  template <class M, class Cost>
+  EvalStatus Gradient(const M&, const Cost& cost, const typename M::Point& x,
+                      const typename M::Frame&, double* f, typename M::Point* grad) const {
+    static_assert(IsSumOfSquares<Cost>::value,
+                  "cmc: LevenbergMarquardt needs a least-squares cost: pass "
+                  "cmc::SumOfSquares{residual_functor} (or use TrustRegionNewton / "
+                  "GradientDescent for a general cost)");
+    return EvaluateCostGradient(cost, x, f, grad);
+  }
+
+  template <class M, class Cost, class A>
+  EvalStatus Hessian(const M& manifold, const Cost& cost, const typename M::Point& x,
+                     const typename M::Point&, typename M::Frame* frame, A* model,
+                     Summary*) const {
+    using F = decltype(cost.residual);
+    constexpr int R = FunctorTraits<F>::kOutputSize;
+    Vector<R> r;
+    Matrix<R, M::kAmbientSize> J;
+    const EvalStatus s = EvaluateJacobian(cost.residual, x, &r, &J);
+    if (s != EvalStatus::kOk) return s;
+    // J B, one residual row at a time through the (block-diagonal) basis.
+    Matrix<R, M::kTangentSize> JB(J.rows(), manifold.tangent_size());
+    for (int i = 0; i < J.rows(); ++i) {
+      const typename M::Point row = J.row(i).transpose();
+      JB.row(i) = manifold.ToTangent(*frame, row).transpose();
+    }
+    *model = JB.transpose().lazyProduct(JB);
+    return EvalStatus::kOk;
+  }
+};
+
+}  // namespace internal
+
+template <class Retraction = NewtonProjection>
+using LevenbergMarquardt = internal::TrustRegionDriver<internal::GaussNewtonModel, Retraction>;
+
+}  // namespace cmc

@@ -1,0 +1,291 @@
+// Tests of the NLopt SLSQP retraction policy (cmc/slsqp_projection.hpp): the invariant checker
+// with SlsqpProjection over random feasible points of the test CMCs (fixed and Dynamic sizes),
+// agreement with NewtonProjection on random steps, the reference notes' cases, and every
+// bad-input status (empty set, NaN functor, a functor failing inside NLopt's callbacks, more
+// equalities than variables, NLopt's evaluation cap). Built only when NLopt is found.
+#include <cmath>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include <catch2/catch.hpp>
+
+#include <cmc/cmc.hpp>
+#include <cmc/slsqp_projection.hpp>
+
+#include "invariants.hpp"
+#include "test_problems.hpp"
+
+using cmc::Vector;
+
+namespace {
+
+// Random feasible points: projections of random ambient points (as in manifold_test.cpp; the
+// points come from the Newton policy so that both policies are checked at the same points).
+template <class M>
+std::vector<typename M::Point> FeasiblePoints(const M& m, int count, std::mt19937& rng,
+                                              double spread = 1.0) {
+  std::vector<typename M::Point> points;
+  cmc::NewtonProjection projection;
+  for (int i = 0; points.size() < static_cast<std::size_t>(count) && i < 20 * count; ++i) {
+    const auto z = cmc_test::RandomVector<typename M::Point>(m.ambient_size(), rng, spread);
+    typename M::Point y;
+    if (m.Project(projection, z, &y).ok()) points.push_back(y);
+  }
+  REQUIRE(points.size() == static_cast<std::size_t>(count));
+  return points;
+}
+
+template <class M>
+void CheckRandomPoints(const M& m, int count, unsigned seed, double spread = 1.0) {
+  std::mt19937 rng(seed);
+  for (const auto& x : FeasiblePoints(m, count, rng, spread))
+    cmc_test::CheckInvariants(m, x, rng, cmc::SlsqpProjection{});
+}
+
+// Retracts the same random steps with both policies at random feasible points: both succeed
+// on small and moderate steps, and they agree to 1e-7 (the projection is unique for these).
+template <class M>
+void CheckAgreesWithNewton(const M& m, int count, unsigned seed, double spread = 1.0) {
+  std::mt19937 rng(seed);
+  const cmc::NewtonProjection newton;
+  const cmc::SlsqpProjection slsqp;
+  double worst = 0.0;
+  for (const auto& x : FeasiblePoints(m, count, rng, spread)) {
+    typename M::Frame frame{};
+    REQUIRE(cmc::IsUsable(m.Linearize(x, cmc::Tolerances{}, &frame)));
+    for (int trial = 0; trial < 8; ++trial) {
+      const double scale = trial < 4 ? 0.05 : 0.3;
+      const auto v = cmc_test::RandomVector<typename M::Point>(m.ambient_size(), rng, scale);
+      typename M::Point yn, ys;
+      const cmc::RetractionResult rn = m.Retract(newton, frame, v, &yn);
+      const cmc::RetractionResult rs = m.Retract(slsqp, frame, v, &ys);
+      INFO("x = " << x.transpose() << "  v = " << v.transpose() << "  slsqp: "
+                  << cmc::ToString(rs.status) << " (violation " << rs.violation << ")");
+      REQUIRE(rn.ok());
+      REQUIRE(rs.ok());
+      CHECK(m.MaxViolation(ys) <= cmc::Tolerances{}.feasibility);
+      CHECK((ys - yn).norm() <= 1e-7 * (1.0 + v.norm()));
+      worst = std::max(worst, (ys - yn).norm());
+    }
+  }
+  INFO("largest |slsqp - newton| = " << worst);
+  CHECK(worst <= 1e-7);
+}
+
+// h(x) = |x|^2 - 1, refusing to evaluate where x_0 > 0.5: fine at the start of a retraction
+// from the pole, failing on the way to a target on the x_0 side.
+struct RefusesRight {
+  static constexpr int kInputSize = 3, kOutputSize = 1;
+  template <class T>
+  bool operator()(const Vector<3, T>& x, Vector<1, T>& h) const {
+    h[0] = x.squaredNorm() - 1.0;
+    return !(x[0] > 0.5);
+  }
+};
+
+}  // namespace
+
+TEST_CASE("slsqp invariants: half-sphere", "[slsqp][invariants]") {
+  const auto m = cmc_test::MakeHalfSphere();
+  CheckRandomPoints(m, 25, 1);
+  std::mt19937 rng(2);
+  cmc_test::CheckInvariants(m, Vector<3>(1, 0, 0), rng, cmc::SlsqpProjection{});  // equator
+  cmc_test::CheckInvariants(m, Vector<3>(0, 0, 1), rng, cmc::SlsqpProjection{});  // pole
+  CheckRandomPoints(cmc_test::MakeHalfSphereDynamic(), 10, 13);
+}
+
+TEST_CASE("slsqp invariants: dome", "[slsqp][invariants]") {
+  const auto m = cmc_test::MakeDome();
+  CheckRandomPoints(m, 25, 3);
+  std::mt19937 rng(4);
+  cmc_test::CheckInvariants(m, Vector<3>(1, 0, 0), rng, cmc::SlsqpProjection{});        // rim
+  cmc_test::CheckInvariants(m, Vector<3>(0.2, 0.1, 0.3), rng, cmc::SlsqpProjection{});  // inside
+}
+
+TEST_CASE("slsqp invariants: the two sets of Fig. 3", "[slsqp][invariants]") {
+  CheckRandomPoints(cmc_test::MakeFig3Ball(), 25, 5);
+  CheckRandomPoints(cmc_test::MakeFig3Sphere(), 25, 6);
+}
+
+TEST_CASE("slsqp invariants: a 12-dimensional CMC, fixed and Dynamic", "[slsqp][invariants]") {
+  CheckRandomPoints(cmc_test::MakeBig12(), 15, 7, 1.5);
+  CheckRandomPoints(cmc_test::MakeBig12Dynamic(), 5, 8, 1.5);
+}
+
+TEST_CASE("slsqp invariants: a product (each factor retracted by SLSQP)", "[slsqp][product]") {
+  const cmc::Product p{cmc_test::MakeHalfSphere(), cmc_test::MakeDome()};
+  CheckRandomPoints(p, 5, 9);
+}
+
+TEST_CASE("slsqp and newton give the same retraction", "[slsqp][newton]") {
+  CheckAgreesWithNewton(cmc_test::MakeHalfSphere(), 10, 21);
+  CheckAgreesWithNewton(cmc_test::MakeDome(), 10, 22);
+  CheckAgreesWithNewton(cmc_test::MakeFig3Ball(), 10, 23);
+  CheckAgreesWithNewton(cmc_test::MakeFig3Sphere(), 10, 24);
+  CheckAgreesWithNewton(cmc_test::MakeBig12(), 10, 25, 1.5);
+  CheckAgreesWithNewton(cmc_test::MakeBig12Dynamic(), 4, 26, 1.5);
+}
+
+TEST_CASE("slsqp and newton agree on Project from far away", "[slsqp][newton]") {
+  const auto m = cmc_test::MakeHalfSphere();
+  Vector<3> ys, yn;
+  for (const Vector<3>& z : {Vector<3>(30, -40, 10), Vector<3>(0.3, 0.4, -2),
+                             Vector<3>(-0.1, 0.2, 0.05)}) {
+    INFO("z = " << z.transpose());
+    REQUIRE(m.Project(cmc::NewtonProjection{}, z, &yn).ok());
+    REQUIRE(m.Project(cmc::SlsqpProjection{}, z, &ys).ok());
+    CHECK((ys - yn).norm() <= 1e-9);
+  }
+}
+
+TEST_CASE("slsqp reference: half-sphere of radius 3 retraction", "[slsqp][reference]") {
+  const auto m = cmc_test::MakeHalfSphere(3.0);
+  decltype(m)::Frame frame;
+  REQUIRE(m.Linearize(Vector<3>(3, 0, 0), cmc::Tolerances{}, &frame) == cmc::FrameStatus::kOk);
+  Vector<3> y;
+  const cmc::RetractionResult r = m.Retract(cmc::SlsqpProjection{}, frame, Vector<3>(0, 3, 0), &y);
+  REQUIRE(r.ok());
+  CHECK((y - Vector<3>(3 / std::sqrt(2.0), 3 / std::sqrt(2.0), 0)).norm() < 1e-10);
+  CHECK(std::abs(y[2]) <= 1e-10);
+  CHECK(r.violation <= cmc::Tolerances{}.feasibility);
+  // Same answer when SLSQP starts at the frame's point instead of at x + v.
+  cmc::SlsqpProjection from_x;
+  from_x.mutable_options().start_at_frame_point = true;
+  REQUIRE(m.Retract(from_x, frame, Vector<3>(0, 3, 0), &y).ok());
+  CHECK((y - Vector<3>(3 / std::sqrt(2.0), 3 / std::sqrt(2.0), 0)).norm() < 1e-10);
+}
+
+TEST_CASE("slsqp reference: dome at (1, 0, 0)", "[slsqp][reference]") {
+  const auto m = cmc_test::MakeDome();
+  decltype(m)::Frame frame;
+  REQUIRE(m.Linearize(Vector<3>(1, 0, 0), cmc::Tolerances{}, &frame) == cmc::FrameStatus::kOk);
+  CHECK(frame.active.size() == 2);
+  Vector<3> y;
+  REQUIRE(m.Retract(cmc::SlsqpProjection{}, frame, Vector<3>(0, 1, 0), &y).ok());
+  CHECK((y - Vector<3>(1 / std::sqrt(2.0), 1 / std::sqrt(2.0), 0)).norm() < 1e-10);
+}
+
+TEST_CASE("slsqp: a feasible target is returned exactly, R_x(0) = x", "[slsqp]") {
+  const auto dome = cmc_test::MakeDome();
+  decltype(dome)::Frame frame;
+  REQUIRE(dome.Linearize(Vector<3>(0.2, 0.1, 0.3), cmc::Tolerances{}, &frame) ==
+          cmc::FrameStatus::kOk);
+  Vector<3> y;
+  const cmc::RetractionResult r =
+      dome.Retract(cmc::SlsqpProjection{}, frame, Vector<3>(0.1, -0.1, 0.1), &y);
+  REQUIRE(r.ok());
+  CHECK(y == Vector<3>(0.3, 0.0, 0.4));
+  CHECK(r.iterations == 0);  // NLopt was not needed
+}
+
+TEST_CASE("slsqp: projection onto an empty set fails and leaves y untouched",
+          "[slsqp][bad-input]") {
+  const cmc::Cmc empty{cmc::Equalities{cmc_test::Sphere<3>{}},
+                       cmc::Inequalities{cmc_test::AboveTwo{}}};
+  Vector<3> y = Vector<3>::Constant(5.0);
+  const cmc::RetractionResult r =
+      empty.Project(cmc::SlsqpProjection{}, Vector<3>(0.3, 0.2, 0.9), &y);
+  INFO("status " << cmc::ToString(r.status) << ", violation " << r.violation << ", "
+                 << r.iterations << " evaluations");
+  CHECK_FALSE(r.ok());
+  CHECK(y == Vector<3>::Constant(5.0));
+  CHECK(r.violation > 0.5);
+  CHECK(r.iterations <= cmc::SlsqpProjection::Options{}.max_evaluations + 10);
+}
+
+TEST_CASE("slsqp: NaN and false functors are kEvaluationFailed", "[slsqp][bad-input]") {
+  // sqrt(x_0) at x_0 < 0: NaN at the start.
+  const cmc::Cmc nan{cmc::Equalities{cmc_test::SqrtFirst{}}};
+  Vector<3> y = Vector<3>::Constant(5.0);
+  CHECK(nan.Project(cmc::SlsqpProjection{}, Vector<3>(-1, 0, 0), &y).status ==
+        cmc::RetractionStatus::kEvaluationFailed);
+  CHECK(y == Vector<3>::Constant(5.0));
+  const cmc::Cmc refuses{cmc::Equalities{cmc_test::RefusesBelow{}}};
+  CHECK(refuses.Project(cmc::SlsqpProjection{}, Vector<3>(0, 0, -2), &y).status ==
+        cmc::RetractionStatus::kEvaluationFailed);
+  CHECK(y == Vector<3>::Constant(5.0));
+  // A non-finite step.
+  const auto hs = cmc_test::MakeHalfSphere();
+  decltype(hs)::Frame frame;
+  REQUIRE(hs.Linearize(Vector<3>(0, 0, 1), cmc::Tolerances{}, &frame) == cmc::FrameStatus::kOk);
+  CHECK(hs.Retract(cmc::SlsqpProjection{}, frame,
+                   Vector<3>(std::numeric_limits<double>::quiet_NaN(), 0, 0), &y)
+            .status == cmc::RetractionStatus::kEvaluationFailed);
+  CHECK(y == Vector<3>::Constant(5.0));
+}
+
+TEST_CASE("slsqp: a functor failing inside NLopt's callbacks stops NLopt", "[slsqp][bad-input]") {
+  // Starting at the frame's point (0, 0, 1) (x_0 = 0: fine) towards z = (2, 0, 0): every path
+  // to the projection (1, 0, 0) crosses x_0 = 0.5, where the functor refuses.
+  const cmc::Cmc m{cmc::Equalities{RefusesRight{}}};
+  decltype(m)::Frame frame;
+  REQUIRE(m.Linearize(Vector<3>(0, 0, 1), cmc::Tolerances{}, &frame) == cmc::FrameStatus::kOk);
+  cmc::SlsqpProjection from_x;
+  from_x.mutable_options().start_at_frame_point = true;
+  Vector<3> y = Vector<3>::Constant(5.0);
+  const cmc::RetractionResult r = m.Retract(from_x, frame, Vector<3>(2, 0, -1), &y);
+  CHECK(r.status == cmc::RetractionStatus::kEvaluationFailed);
+  CHECK(y == Vector<3>::Constant(5.0));
+  CHECK(r.iterations <= 5);  // stopped at once, not after maxeval
+}
+
+namespace {
+// Two equalities per functor; two of them on R^3 give 4 equalities in 3 variables.
+struct TwoSpheres {
+  static constexpr int kInputSize = 3, kOutputSize = 2;
+  template <class T>
+  bool operator()(const Vector<3, T>& x, Vector<2, T>& h) const {
+    h[0] = x.squaredNorm() - 1.0;
+    h[1] = x.squaredNorm() - 4.0 * x[0];
+    return true;
+  }
+};
+}  // namespace
+
+TEST_CASE("slsqp: more equalities than variables is kRankDeficient", "[slsqp][bad-input]") {
+  // Fixed sizes reject this at compile time; with run-time sizes it reaches the policy, which
+  // refuses before NLopt would throw invalid_argument.
+  const cmc::Cmc m{cmc::Equalities{cmc::AsDynamic(TwoSpheres{}), cmc::AsDynamic(TwoSpheres{})}};
+  REQUIRE(m.num_equalities() == 4);
+  REQUIRE(m.ambient_size() == 3);
+  Vector<cmc::Dynamic> y = Vector<cmc::Dynamic>::Constant(3, 5.0);
+  const cmc::RetractionResult r =
+      m.Project(cmc::SlsqpProjection{}, Vector<cmc::Dynamic>::Constant(3, 0.5), &y);
+  CHECK(r.status == cmc::RetractionStatus::kRankDeficient);
+  CHECK(y == Vector<cmc::Dynamic>::Constant(3, 5.0));
+}
+
+TEST_CASE("slsqp: the evaluation cap gives kNotConverged", "[slsqp][bad-input]") {
+  const auto m = cmc_test::MakeBig12();
+  std::mt19937 rng(31);
+  const auto x = FeasiblePoints(m, 1, rng, 1.5)[0];
+  decltype(m)::Frame frame{};
+  REQUIRE(cmc::IsUsable(m.Linearize(x, cmc::Tolerances{}, &frame)));
+  cmc::SlsqpProjection::Options o;
+  o.max_evaluations = 1;  // NLopt evaluates the (infeasible) start z only
+  o.polish_steps = 0;
+  Vector<12> y = Vector<12>::Constant(5.0);
+  const Vector<12> v = cmc_test::RandomVector<Vector<12>>(12, rng, 0.3);
+  const cmc::RetractionResult r = m.Retract(cmc::SlsqpProjection{o}, frame, v, &y);
+  CHECK(r.status == cmc::RetractionStatus::kNotConverged);
+  CHECK(y == Vector<12>::Constant(5.0));
+  CHECK(r.violation > 1e-6);
+  // Non-positive caps still stop NLopt (maxeval 0 would mean "no limit").
+  o.max_evaluations = 0;
+  CHECK_FALSE(m.Retract(cmc::SlsqpProjection{o}, frame, v, &y).ok());
+}
+
+TEST_CASE("slsqp: projecting the sphere's centre", "[slsqp][bad-input]") {
+  // grad h = 0 at the start and every point of the half-sphere is a nearest point: either a
+  // status with y untouched, or a certified feasible point; never a NaN point.
+  const auto hs = cmc_test::MakeHalfSphere();
+  Vector<3> y = Vector<3>::Constant(5.0);
+  const cmc::RetractionResult r = hs.Project(cmc::SlsqpProjection{}, Vector<3>(0, 0, 0), &y);
+  INFO("centre: " << cmc::ToString(r.status) << ", y = " << y.transpose());
+  if (r.ok()) {
+    CHECK(hs.MaxViolation(y) <= cmc::Tolerances{}.feasibility);
+  } else {
+    CHECK(y == Vector<3>::Constant(5.0));
+  }
+}
