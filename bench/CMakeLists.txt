@@ -9,3 +9,27 @@ target_include_directories(kernels_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests
 cmc_warnings(kernels_benchmark)
 
 # hs_suite: added by the lead
+# The Hock-Schittkowski suite beside NLopt SLSQP and (when installed) IPOPT.
+find_package(nlohmann_json 3 REQUIRED)
+if(NOT NLopt_FOUND)
+  message(FATAL_ERROR "hs_suite needs NLopt (libnlopt-cxx-dev)")
+endif()
+add_executable(hs_suite hs/hs_suite.cpp hs/hs_peers.cpp)
+target_link_libraries(hs_suite PRIVATE cmc::nlopt nlohmann_json::nlohmann_json)
+find_package(PkgConfig QUIET)
+if(PkgConfig_FOUND)
+  pkg_check_modules(IPOPT QUIET IMPORTED_TARGET ipopt)
+endif()
+if(IPOPT_FOUND)
+  target_link_libraries(hs_suite PRIVATE PkgConfig::IPOPT)
+  target_compile_definitions(hs_suite PRIVATE CMC_HAVE_IPOPT)
+  message(STATUS "hs_suite: IPOPT peer enabled")
+else()
+  message(STATUS "hs_suite: IPOPT not found (coinor-libipopt-dev); the ipopt rows are skipped")
+endif()
+cmc_warnings(hs_suite)
+if(CMC_BUILD_TESTS)
+  add_test(NAME hs_suite
+    COMMAND hs_suite --problems ${CMAKE_CURRENT_SOURCE_DIR}/hs/hs_problems.json
+            --require-solved 30 --require-iterate-violation 1e-9)
+endif()

@@ -38,3 +38,10 @@ if(Python3_Interpreter_FOUND)
   add_half_sphere_test(half_sphere_stiff_interior interior
     --start -1,0,0 --target -0.5,0.3,3 --gravity 2 --stiffness 5)
 endif()
+
+# The paper's estimation scenario: exits non-zero unless both drivers converge and LM needs
+# fewer iterations than gradient descent.
+add_executable(half_sphere_estimation half_sphere_estimation.cpp)
+target_link_libraries(half_sphere_estimation PRIVATE cmc::cmc)
+cmc_warnings(half_sphere_estimation)
+add_test(NAME example.half_sphere_estimation COMMAND half_sphere_estimation)

@@ -172,10 +172,10 @@ TEST_CASE("slsqp: a feasible target is returned exactly, R_x(0) = x", "[slsqp]")
   REQUIRE(dome.Linearize(Vector<3>(0.2, 0.1, 0.3), cmc::Tolerances{}, &frame) ==
           cmc::FrameStatus::kOk);
   Vector<3> y;
-  const cmc::RetractionResult r =
-      dome.Retract(cmc::SlsqpProjection{}, frame, Vector<3>(0.1, -0.1, 0.1), &y);
+  const Vector<3> v(0.1, -0.1, 0.1);
+  const cmc::RetractionResult r = dome.Retract(cmc::SlsqpProjection{}, frame, v, &y);
   REQUIRE(r.ok());
-  CHECK(y == Vector<3>(0.3, 0.0, 0.4));
+  CHECK(y == Vector<3>(frame.x + v));
   CHECK(r.iterations == 0);  // NLopt was not needed
 }
 
@@ -217,8 +217,10 @@ TEST_CASE("slsqp: NaN and false functors are kEvaluationFailed", "[slsqp][bad-in
 
 TEST_CASE("slsqp: a functor failing inside NLopt's callbacks stops NLopt", "[slsqp][bad-input]") {
   // Starting at the frame's point (0, 0, 1) (x_0 = 0: fine) towards z = (2, 0, 0): every path
-  // to the projection (1, 0, 0) crosses x_0 = 0.5, where the functor refuses.
-  const cmc::Cmc m{cmc::Equalities{RefusesRight{}}};
+  // to the projection (1, 0, 0) crosses x_0 = 0.5, where the functor refuses. (The inactive
+  // y >= 0 keeps this a CMC with inequalities: see the note on equality-only frames below.)
+  const cmc::Cmc m{cmc::Equalities{RefusesRight{}},
+                   cmc::Inequalities{cmc_test::CoordinateNonNegative<1>{}}};
   decltype(m)::Frame frame;
   REQUIRE(m.Linearize(Vector<3>(0, 0, 1), cmc::Tolerances{}, &frame) == cmc::FrameStatus::kOk);
   cmc::SlsqpProjection from_x;
@@ -228,6 +230,22 @@ TEST_CASE("slsqp: a functor failing inside NLopt's callbacks stops NLopt", "[sls
   CHECK(r.status == cmc::RetractionStatus::kEvaluationFailed);
   CHECK(y == Vector<3>::Constant(5.0));
   CHECK(r.iterations <= 5);  // stopped at once, not after maxeval
+}
+
+TEST_CASE("slsqp: a CMC with equalities only (fixed sizes)", "[slsqp]") {
+  // sqrt(x_0) = 0.5: the plane x_0 = 0.25, NaN beyond x_0 < 0. (Project only: Linearize of a
+  // fixed-size CMC without inequalities trips an Eigen debug assertion in tangent_space.hpp,
+  // head() on a max-size-0 index list; reported, not this header's.)
+  const cmc::Cmc m{cmc::Equalities{cmc_test::SqrtFirst{}}};
+  for (const Vector<3>& z : {Vector<3>(1, 0.3, 0), Vector<3>(0.3, -1, 2), Vector<3>(0.05, 0, 0)}) {
+    Vector<3> ys, yn;
+    const cmc::RetractionResult r = m.Project(cmc::SlsqpProjection{}, z, &ys);
+    INFO("z = " << z.transpose() << ": " << cmc::ToString(r.status));
+    REQUIRE(r.ok());
+    REQUIRE(m.Project(cmc::NewtonProjection{}, z, &yn).ok());
+    CHECK((ys - Vector<3>(0.25, z[1], z[2])).norm() <= 1e-10);
+    CHECK((ys - yn).norm() <= 1e-10);
+  }
 }
 
 namespace {

@@ -22,6 +22,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include "cmc/callbacks.hpp"
@@ -157,7 +158,15 @@ class GradientDescent {
       double f_new = f;
       int inner = 0;
       RetractionResult r;
+      const double round_off =
+          8.0 * std::numeric_limits<double>::epsilon() * std::max(1.0, std::abs(f));
+      bool at_round_off = false;
       for (int b = 0; b < options.max_backtracks && !accepted; ++b, alpha *= options.backtrack) {
+        // Decreases below the round-off of f cannot be verified; stop shrinking there.
+        if (alpha * gnorm * gnorm <= round_off && r.ok()) {
+          at_round_off = true;
+          break;
+        }
         const Tangent step = alpha * theta;
         const Point v = manifold.ToAmbient(frame, step);
         r = manifold.Retract(retraction, frame, v, &y);
@@ -172,7 +181,15 @@ class GradientDescent {
         accepted = f_new <= f + options.armijo * alpha * slope;
         if (accepted) break;
       }
-      if (!accepted) return finish(TerminationType::kLineSearchFailed);
+      if (!accepted) {
+        // The required decrease fell below the round-off of f before a step passed: x is
+        // stationary to machine precision, not a failure.
+        if (at_round_off) {
+          summary.message = "sufficient decrease below the round-off level of f";
+          return finish(TerminationType::kFunctionTolerance);
+        }
+        return finish(TerminationType::kLineSearchFailed);
+      }
 
       row = IterationSummary{};
       row.iteration = k;

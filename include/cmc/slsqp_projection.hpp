@@ -85,7 +85,7 @@ class SlsqpProjection {
     // Polishing steps after NLopt (0: none): the projection linearized on the constraints SLSQP
     // left active, which takes SLSQP's ~1e-7 stationarity and its constraint residual to
     // round-off (see Polish below for why SLSQP alone stops there).
-    int polish_steps = 6;
+    int polish_steps = 10;
     // Retract starts SLSQP at z = x + v like Project. true starts it at the frame's point x
     // (feasible, its Jacobians already known); measured on the test CMCs that takes ~15% more
     // evaluations and is less accurate: NLopt returns its best feasible point, so from x it
@@ -356,8 +356,12 @@ class SlsqpProjection {
     // Polish below the certificate: a point certified at exactly the threshold would make a
     // later, independent re-evaluation (the caller's MaxViolation) flip on round-off.
     const double target = 1e-3 * tol.feasibility;
-    for (int k = 0; k < options_.polish_steps; ++k) {
-      IndexList<NG> rows(ng);
+    Values<M> best = *s;  // the last iterate whose step proved to contract
+    double best_viol = *viol;
+    double previous_step = std::numeric_limits<double>::infinity();
+    RetractionStatus status = RetractionStatus::kSuccess;
+    for (int k = 0; k <= options_.polish_steps; ++k) {
+      // Constraints SLSQP left active (and the violated ones), in index order.
       FlagList<NG> in_rows(ng);
       int nr = 0;
       for (int i = 0; i < ng; ++i) {
@@ -366,14 +370,18 @@ class SlsqpProjection {
           active = s->g[i] <= tol.active * std::max(1.0, s->J_g_x.row(i).norm());
         }
         in_rows[i] = active;
-        if (active) rows[nr++] = i;
+        nr += active ? 1 : 0;
       }
-      const typename Qr::Stack A = internal::StackGradients<M>(s->J_h_x, s->J_g_x, rows.head(nr));
+      // (Sized exactly rather than with head(): Eigen asserts on head() of a max-size-0 vector.)
+      IndexList<NG> rows(nr);
+      for (int i = 0, j = 0; i < ng; ++i)
+        if (in_rows[i]) rows[j++] = i;
+      const typename Qr::Stack A = internal::StackGradients<M>(s->J_h_x, s->J_g_x, rows);
       Qr qr;
       qr.Compute(A, tol.rank);
       if (!qr.full_rank()) {
-        return *viol > tol.feasibility ? RetractionStatus::kRankDeficient
-                                       : RetractionStatus::kSuccess;
+        if (*viol > tol.feasibility) status = RetractionStatus::kRankDeficient;
+        break;
       }
       typename Qr::Coeffs rhs(nh + nr);
       rhs.head(nh) = -s->h;
@@ -385,28 +393,44 @@ class SlsqpProjection {
       bool signs_ok = true;
       const double cscale = 1e-8 * (1.0 + (nh + nr > 0 ? c.cwiseAbs().maxCoeff() : 0.0));
       for (int j = 0; j < nr; ++j) signs_ok = signs_ok && c[nh + j] <= cscale;
+      // Wrong signs: SLSQP's active set is not the projection's; only restore feasibility.
       if (!signs_ok && *viol <= tol.feasibility) break;
       const Point d = signs_ok ? Point(d_p + r - A.lazyProduct(c)) : d_p;
-      if (!d.allFinite()) {
-        return *viol > tol.feasibility ? RetractionStatus::kRankDeficient
-                                       : RetractionStatus::kSuccess;
+      const double step = d.norm();
+      if (!std::isfinite(step)) {
+        if (*viol > tol.feasibility) status = RetractionStatus::kRankDeficient;
+        break;
       }
+      // The step length estimates the distance to the projection: the iterate is kept only when
+      // it shrank (Gauss-Newton diverges when |y - z| exceeds the radius of curvature; then
+      // SLSQP's point is the better one).
+      if (k > 0 && !(step <= 0.5 * previous_step)) break;
+      best = *s;
+      best_viol = *viol;
+      previous_step = step;
+      if (k == options_.polish_steps) break;
       Values<M> t;
       t.x = s->x + d;
       ++*iterations;
       if (cmc.EvaluateJacobians(t.x, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) {
-        if (*viol > tol.feasibility) return RetractionStatus::kEvaluationFailed;
+        if (*viol > tol.feasibility) status = RetractionStatus::kEvaluationFailed;
         break;
       }
       const double tv = M::Violation(t.h, t.g);
       bool others_ok = true;
       for (int i = 0; i < ng; ++i) others_ok = others_ok && (in_rows[i] || t.g[i] >= -target);
-      if (!others_ok || !(tv <= std::max(*viol, target))) break;  // keep the better point
+      if (!others_ok || !(tv <= std::max(*viol, target))) break;
       *s = t;
       *viol = tv;
-      if (d.norm() <= 1e-15 * (1.0 + s->x.norm())) break;
+      if (step <= 1e-15 * (1.0 + s->x.norm())) {  // converged: a round-off step cannot hurt
+        best = *s;
+        best_viol = *viol;
+        break;
+      }
     }
-    return RetractionStatus::kSuccess;
+    *s = best;
+    *viol = best_viol;
+    return status;
   }
 
   Options options_;

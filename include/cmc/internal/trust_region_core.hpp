@@ -58,6 +58,8 @@ namespace internal {
 
 template <class Model, class Retraction>
 class TrustRegionDriver {
+  static constexpr double kRoundOff = 8.0 * std::numeric_limits<double>::epsilon();
+
  public:
   TrustRegionOptions options;
   Retraction retraction;
@@ -192,6 +194,12 @@ class TrustRegionDriver {
       const double actual = f - f_new;
       const double rho = predicted > 0.0 ? actual / predicted : (actual > 0.0 ? 1.0 : -1.0);
       if (!(r.ok() && std::isfinite(f_new) && rho > options.min_ratio && actual >= 0.0)) {
+        // A model decrease below the round-off of f cannot be confirmed by any step: x is
+        // stationary to machine precision (the stationarity tolerance was set below it).
+        if (r.ok() && predicted <= kRoundOff * std::max(1.0, std::abs(f))) {
+          summary.message = "predicted decrease at the round-off level of f";
+          return finish(TerminationType::kFunctionTolerance);
+        }
         lambda = std::max(lambda * nu, options.min_damping * scale);
         nu *= 2.0;
         continue;
