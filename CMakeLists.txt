@@ -51,8 +51,11 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/cmcConfig.cmake
         DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/cmc)
 
 # Warnings for our own targets only (never forced on consumers).
+# GCC 12 reports false positives inside Eigen's vectorized fixed-size kernels
+# (-Wmaybe-uninitialized, -Wstringop-overread on 3-vectors); those two are off, the rest on.
 function(cmc_warnings target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic
+    $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized -Wno-stringop-overread>)
 endfunction()
 
 if(CMC_BUILD_TESTS)

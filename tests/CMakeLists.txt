@@ -9,9 +9,19 @@ add_executable(cmc_tests
   functor_test.cpp
   qp_test.cpp
   manifold_test.cpp
-  gradient_descent_test.cpp)
+  gradient_descent_test.cpp
+  drivers_test.cpp)
 target_link_libraries(cmc_tests PRIVATE cmc::cmc Catch2::Catch2)
 cmc_warnings(cmc_tests)
+
+# The Hock-Schittkowski expression layer of the benchmark (bench/hs) is tested here too.
+find_package(nlohmann_json 3 QUIET)
+if(nlohmann_json_FOUND)
+  target_sources(cmc_tests PRIVATE hs_problem_test.cpp)
+  target_link_libraries(cmc_tests PRIVATE nlohmann_json::nlohmann_json)
+  target_compile_definitions(cmc_tests PRIVATE
+    CMC_HS_PROBLEMS_FILE="${PROJECT_SOURCE_DIR}/bench/hs/hs_problems.json")
+endif()
 catch_discover_tests(cmc_tests)
 
 # Misuse must fail to compile with a message that starts with "cmc:". Each case is a target

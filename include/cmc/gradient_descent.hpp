@@ -163,7 +163,8 @@ class GradientDescent {
       bool at_round_off = false;
       for (int b = 0; b < options.max_backtracks && !accepted; ++b, alpha *= options.backtrack) {
         // Decreases below the round-off of f cannot be verified; stop shrinking there.
-        if (alpha * gnorm * gnorm <= round_off && r.ok()) {
+        if (alpha * gnorm * gnorm <= round_off && r.ok() &&
+            gnorm <= 1e-6 * std::max(1.0, std::abs(f))) {
           at_round_off = true;
           break;
         }

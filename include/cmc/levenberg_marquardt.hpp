@@ -31,6 +31,21 @@ struct GaussNewtonModel {
     return EvaluateCostGradient(cost, x, f, grad);
   }
 
+  // f(x) - f(y) as 0.5 (r_x - r_y) . (r_x + r_y): free of the cancellation in f(x) - f(y),
+  // so the ratio test still works when the decrease is near the round-off of f.
+  template <class Cost, class P>
+  EvalStatus Decrease(const Cost& cost, const P& x, const P& y, double, double* f_new,
+                      double* decrease) const {
+    using F = decltype(cost.residual);
+    Vector<FunctorTraits<F>::kOutputSize> rx, ry;
+    EvalStatus s = Evaluate(cost.residual, x, &rx);
+    if (s == EvalStatus::kOk) s = Evaluate(cost.residual, y, &ry);
+    if (s != EvalStatus::kOk) return s;
+    *f_new = 0.5 * ry.squaredNorm();
+    *decrease = 0.5 * (rx - ry).dot(rx + ry);
+    return EvalStatus::kOk;
+  }
+
   template <class M, class Cost, class A>
   EvalStatus Hessian(const M& manifold, const Cost& cost, const typename M::Point& x,
                      const typename M::Point&, typename M::Frame* frame, A* model,

@@ -126,6 +126,7 @@ class NewtonProjection {
     BoundedVector<NG> lambda = BoundedVector<NG>::Zero(ng);
     bool have_multipliers = false;
     int perturbations = 0;
+    ConstraintHessians<M> curvature;
 
     for (int it = 0; it < max_iterations; ++it) {
       result.iterations = it + 1;
@@ -167,7 +168,14 @@ class NewtonProjection {
       // with H = I (the first step, or when H is not positive definite on the null space) it
       // is Gauss-Newton, linear with a rate that grows with the distance to M.
       Matrix<N, N> H = Matrix<N, N>::Identity(s.y.size(), s.y.size());
-      if (have_multipliers) H -= ConstraintCurvature(cmc, s, nu, lambda);
+      if (have_multipliers) {
+        // The constraint Hessians are differenced once and reused while y stays close to where
+        // they were taken (one Jacobian per coordinate per refresh, not per iteration).
+        if (!curvature.valid ||
+            (s.y - curvature.at).norm() > kCurvatureRefresh * (1.0 + s.y.norm()))
+          curvature.Compute(cmc, s);
+        H -= curvature.Weighted(nu, lambda);
+      }
       Matrix<M::kTangentSize, M::kTangentSize> W = Nb.transpose().lazyProduct(H.lazyProduct(Nb));
       Vector<M::kTangentSize> c = Nb.transpose().lazyProduct(H.lazyProduct(d_p) - r);
       internal::Cholesky<M::kTangentSize> chol;
@@ -215,8 +223,10 @@ class NewtonProjection {
           if (ng > 0) resid -= s.J_g_x.transpose().lazyProduct(lambda);
         }
         nu = qr.LeastSquares(resid);
-        double mult = ng > 0 ? lambda.cwiseAbs().maxCoeff() : 0.0;
-        if (nh > 0) mult = std::max(mult, nu.cwiseAbs().maxCoeff());
+        // Plain loops: GCC 12 warns (-Warray-bounds) on Eigen's reduction over a 1-vector.
+        double mult = 0.0;
+        for (int i = 0; i < ng; ++i) mult = std::max(mult, std::abs(lambda[i]));
+        for (int i = 0; i < nh; ++i) mult = std::max(mult, std::abs(nu[i]));
         have_multipliers = std::isfinite(mult);
         // rho only needs to exceed the current multipliers; letting it fall back when they
         // shrink (after a near-singular start inflated them) keeps the merit from rejecting
@@ -313,34 +323,58 @@ class NewtonProjection {
     return result;
   }
 
-  // hess(nu . h + lambda . g) at s.y by forward differences of the AD Jacobians (one
-  // Jacobian per coordinate; accurate to ~1e-8 relative, which keeps the convergence fast).
-  template <class M, class Nu, class Lambda>
-  static Matrix<M::kAmbientSize, M::kAmbientSize> ConstraintCurvature(const M& cmc,
-                                                                       const State<M>& s,
-                                                                       const Nu& nu,
-                                                                       const Lambda& lambda) {
-    using Point = typename M::Point;
-    const int n = static_cast<int>(s.y.size());
-    auto weighted_gradient = [&](const typename M::EqualityJacobian& Jh,
-                                 const typename M::InequalityJacobian& Jg) {
-      Point v = Jh.transpose().lazyProduct(nu);
-      if constexpr (M::kNumInequalities != 0) v += Jg.transpose().lazyProduct(lambda);
-      return v;
-    };
-    const Point g0 = weighted_gradient(s.J_h_x, s.J_g_x);
-    Matrix<M::kAmbientSize, M::kAmbientSize> C(n, n);
-    State<M> t = s;
-    for (int j = 0; j < n; ++j) {
-      const double eps = 1.5e-8 * std::max(1.0, std::abs(s.y[j]));
-      t.y = s.y;
-      t.y[j] += eps;
-      if (cmc.EvaluateJacobians(t.y, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk)
-        return Matrix<M::kAmbientSize, M::kAmbientSize>::Zero(n, n);
-      C.col(j) = (weighted_gradient(t.J_h_x, t.J_g_x) - g0) / eps;
+  static constexpr double kCurvatureRefresh = 1e-2;
+
+  // The Hessians of every constraint at one point, by forward differences of the AD Jacobians
+  // (one Jacobian per coordinate; ~1e-8 relative accuracy, which keeps the convergence fast).
+  // Weighted(nu, lambda) = hess(nu . h + lambda . g), symmetrized.
+  template <class M>
+  struct ConstraintHessians {
+    static constexpr int N = M::kAmbientSize;
+    static constexpr int K = internal::SizeAdd(M::kNumEqualities, M::kNumInequalities);
+    MatrixMax<N, Dynamic, N, internal::SizeMul(N, K)> hessians;  // [H_0 H_1 ...], N x N each
+    typename M::Point at;
+    bool valid = false;
+
+    void Compute(const M& cmc, const State<M>& s) {
+      const int n = static_cast<int>(s.y.size());
+      const int nh = static_cast<int>(s.h.size());
+      const int k = nh + static_cast<int>(s.g.size());
+      hessians.setZero(n, n * k);
+      State<M> t = s;
+      valid = false;
+      at = s.y;
+      for (int j = 0; j < n; ++j) {
+        const double eps = 1.5e-8 * std::max(1.0, std::abs(s.y[j]));
+        t.y = s.y;
+        t.y[j] += eps;
+        if (cmc.EvaluateJacobians(t.y, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) return;
+        if constexpr (M::kNumEqualities != 0) {
+          for (int i = 0; i < nh; ++i)
+            hessians.col(i * n + j) = (t.J_h_x.row(i) - s.J_h_x.row(i)).transpose() / eps;
+        }
+        if constexpr (M::kNumInequalities != 0) {
+          for (int i = nh; i < k; ++i)
+            hessians.col(i * n + j) =
+                (t.J_g_x.row(i - nh) - s.J_g_x.row(i - nh)).transpose() / eps;
+        }
+      }
+      valid = true;
     }
-    return 0.5 * (C + C.transpose());
-  }
+
+    template <class Nu, class Lambda>
+    Matrix<N, N> Weighted(const Nu& nu, const Lambda& lambda) const {
+      const int n = static_cast<int>(at.size());
+      Matrix<N, N> C = Matrix<N, N>::Zero(n, n);
+      if (!valid) return C;
+      const int nh = static_cast<int>(nu.size());
+      for (int i = 0; i < nh; ++i)
+        if (nu[i] != 0.0) C += nu[i] * hessians.middleCols(i * n, n);
+      for (int i = 0; i < lambda.size(); ++i)
+        if (lambda[i] != 0.0) C += lambda[i] * hessians.middleCols((nh + i) * n, n);
+      return 0.5 * (C + C.transpose());
+    }
+  };
 
   // y += delta p with p a unit vector orthogonal to every constraint gradient (the projection of
   // a fixed vector onto the null space of J); false when there is no such direction.

@@ -405,6 +405,9 @@ class Power : public internal::Composite<Power<M, K>> {
   using Frame = std::conditional_t<K == Dynamic, std::vector<typename M::Frame>,
                                    std::array<typename M::Frame, (K > 0 ? K : 1)>>;
   static_assert(K == Dynamic || K > 0, "cmc: Power<M, K> needs K > 0 or cmc::Dynamic");
+  static_assert(!std::is_const_v<M> && !std::is_reference_v<M>,
+                "cmc: Power<M, K> needs a plain manifold type; for a const object m write "
+                "cmc::Power<std::decay_t<decltype(m)>, K>");
 
   /// K copies of `m` (for K = Dynamic pass the count).
   explicit Power(const M& m, int count = (K == Dynamic ? 0 : K)) {

@@ -15,14 +15,21 @@
 //   cmc::RetractionResult r = half_sphere.Retract(slsqp, frame, v, &y);   // y = R_x(v)
 //   r = half_sphere.Project(slsqp, x0, &y);            // y = nearest feasible point to x0
 //   if (!r.ok()) { /* y untouched; ToString(r.status) says why */ }
+//   // r.iterations: NLopt objective evaluations plus polishing steps.
 //
 // NLopt 2.7 pitfalls this header handles (each is a way to get a wrong "success" otherwise):
 //  - SLSQP can report success (XTOL/FTOL reached, even plain SUCCESS) at an infeasible point,
 //    and it returns the "best" point it saw, which is the least infeasible one when no point met
-//    the constraint tolerances. So the answer is never trusted: the constraints are evaluated
-//    again at the returned point, a few min-norm Newton steps polish it onto the constraints
-//    (SLSQP stops on step size, not on constraint accuracy), and kSuccess is reported only when
+//    the constraint tolerances. So its answer is never trusted: the constraints are evaluated
+//    again at the returned point, and kSuccess is reported only when
 //    max(|h|, max(-g, 0)) <= options.tolerances.feasibility at the point handed back.
+//  - Before certifying, the point is polished by a few Gauss-Newton steps of the projection on
+//    the constraints SLSQP left active (min-norm Newton step onto them plus the tangential
+//    residual): SLSQP judges progress by objective values, and |y - z|^2 is flat at the
+//    projection, so on its own it stops ~1e-7 (relative) from the projection and up to its
+//    constraint tolerance off the constraints. Polishing takes both to ~1e-12 and below; it
+//    gives up (keeping SLSQP's point) when the steps do not contract. polish_steps = 0 turns it
+//    off (raw SLSQP, e.g. for comparisons).
 //  - The C++ API reports most outcomes by throwing: nlopt::roundoff_limited (SLSQP's line
 //    search could not make progress; the point is often fine, so it is certified like a normal
 //    return), nlopt::forced_stop (our callbacks asked to stop), std::invalid_argument (e.g. more
@@ -70,10 +77,11 @@ class SlsqpProjection {
   struct Options {
     Tolerances tolerances;        // feasibility is the certificate; active/rank for polishing
     int max_evaluations = 200;    // NLopt maxeval per projection (values below 1 count as 1)
-    // NLopt's step test |dy_i| < xtol_rel |y_i|. SLSQP converges superlinearly near the
-    // projection, so a tight value costs only a few evaluations and buys ~1e-12 accuracy, which
-    // the derivative check DR_x(0) = id needs for steps of 1e-4.
-    double xtol_rel = 1e-13;
+    // NLopt's step test |dy_i| < xtol_rel |y_i| (checked only at points NLopt deems feasible).
+    // SLSQP itself cannot place y better than ~1e-7 (see Polish), so a tighter value only buys
+    // evaluations (measured on the test CMCs: 1e-13 costs ~35% more than 1e-8 for the same
+    // polished result); the polishing supplies the last digits.
+    double xtol_rel = 1e-8;
     // Off by default: the objective |y - z|^2 is O(|v|^2) and tiny for small steps, so a
     // relative test on it would stop long before y is accurate.
     double ftol_rel = 0.0;
@@ -85,11 +93,11 @@ class SlsqpProjection {
     // Polishing steps after NLopt (0: none): the projection linearized on the constraints SLSQP
     // left active, which takes SLSQP's ~1e-7 stationarity and its constraint residual to
     // round-off (see Polish below for why SLSQP alone stops there).
-    int polish_steps = 10;
+    int polish_steps = 20;
     // Retract starts SLSQP at z = x + v like Project. true starts it at the frame's point x
-    // (feasible, its Jacobians already known); measured on the test CMCs that takes ~15% more
-    // evaluations and is less accurate: NLopt returns its best feasible point, so from x it
-    // tends to stop earlier on the way from x towards the projection.
+    // (feasible, its Jacobians already known); measured on the test CMCs (without polishing)
+    // that takes ~15% more evaluations and ends farther from the projection: NLopt returns its
+    // best feasible point, so from x it tends to stop early on the way towards the projection.
     bool start_at_frame_point = false;
   };
 
@@ -98,19 +106,19 @@ class SlsqpProjection {
   const Options& options() const { return options_; }
   Options& mutable_options() { return options_; }
 
-  /// y = R_x(v): the nearest feasible point to x + v, starting SLSQP at x (or at x + v).
+  /// y = R_x(v): the nearest feasible point to x + v. SLSQP starts at x + v (or at the frame's
+  /// point x with Options::start_at_frame_point, and also when the functors cannot be
+  /// evaluated at x + v, since x is known to be fine).
   template <class M>
   RetractionResult Retract(const M& cmc, const typename M::Frame& at, const typename M::Point& v,
                            typename M::Point* y) const {
-    const typename M::Point z = at.x + v;
-    if (options_.start_at_frame_point) return Solve(cmc, z, at.x, &at, y);
-    return Solve(cmc, z, z, static_cast<const typename M::Frame*>(nullptr), y);
+    return Solve(cmc, typename M::Point(at.x + v), &at, y);
   }
 
   /// y = the nearest feasible point to z (SLSQP starts at z).
   template <class M>
   RetractionResult Project(const M& cmc, const typename M::Point& z, typename M::Point* y) const {
-    return Solve(cmc, z, z, static_cast<const typename M::Frame*>(nullptr), y);
+    return Solve(cmc, z, static_cast<const typename M::Frame*>(nullptr), y);
   }
 
  private:
@@ -125,35 +133,43 @@ class SlsqpProjection {
   };
 
   // What the NLopt callbacks share. NLopt evaluates the objective, the equalities and the
-  // inequalities by separate calls at the same point; one EvaluateJacobians per distinct point
-  // serves both constraint callbacks.
+  // inequalities by separate calls at the same point; one evaluation per distinct point serves
+  // both constraint callbacks. SLSQP's line search asks for values only (grad == NULL): those
+  // points get a values-only Evaluate, so a functor whose derivative is not finite somewhere
+  // (sqrt at 0) fails only if SLSQP accepts such a point.
   template <class M>
   struct Problem {
     const M* cmc = nullptr;
     const typename M::Point* z = nullptr;
     int n = 0;
     Values<M> cache;
-    bool have_cache = false;
+    bool have_values = false;     // cache.h, cache.g describe cache.x
+    bool have_jacobians = false;  // and so do cache.J_h_x, cache.J_g_x
     EvalStatus eval_status = EvalStatus::kOk;  // first functor failure seen in a callback
     bool nonfinite_point = false;              // SLSQP itself proposed a NaN/Inf point
+    int evaluations = 0;                       // objective calls (NLopt's numevals)
 
-    // Makes the cache describe x, or records why it cannot and stops NLopt.
-    void Update(const double* x) {
+    // Makes the cache describe x (with Jacobians when asked), or records why it cannot and
+    // stops NLopt.
+    void Update(const double* x, bool jacobians) {
       const Eigen::Map<const Eigen::VectorXd> xm(x, n);
-      if (have_cache && std::memcmp(cache.x.data(), x, sizeof(double) * n) == 0) return;
+      const bool same = have_values && std::memcmp(cache.x.data(), x, sizeof(double) * n) == 0;
+      if (same && (have_jacobians || !jacobians)) return;
       if (!xm.allFinite()) {
         nonfinite_point = true;
         throw nlopt::forced_stop();
       }
       cache.x = xm;
       const EvalStatus s =
-          cmc->EvaluateJacobians(cache.x, &cache.h, &cache.g, &cache.J_h_x, &cache.J_g_x);
+          jacobians
+              ? cmc->EvaluateJacobians(cache.x, &cache.h, &cache.g, &cache.J_h_x, &cache.J_g_x)
+              : cmc->Evaluate(cache.x, &cache.h, &cache.g);
+      have_values = s == EvalStatus::kOk;
+      have_jacobians = have_values && jacobians;
       if (s != EvalStatus::kOk) {
-        have_cache = false;
         eval_status = s;
         throw nlopt::forced_stop();  // the C++ wrapper calls force_stop and rethrows
       }
-      have_cache = true;
     }
   };
 
@@ -162,6 +178,7 @@ class SlsqpProjection {
   template <class M>
   static double Objective(unsigned n, const double* x, double* grad, void* data) {
     auto* p = static_cast<Problem<M>*>(data);
+    ++p->evaluations;
     const Eigen::Map<const Eigen::VectorXd> xm(x, n);
     if (!xm.allFinite()) {
       p->nonfinite_point = true;
@@ -177,7 +194,7 @@ class SlsqpProjection {
   static void Equalities(unsigned m, double* result, unsigned n, const double* x, double* grad,
                          void* data) {
     auto* p = static_cast<Problem<M>*>(data);
-    p->Update(x);
+    p->Update(x, grad != nullptr);
     Eigen::Map<Eigen::VectorXd>(result, m) = p->cache.h;
     if (grad != nullptr) RowMajorMap(grad, m, n) = p->cache.J_h_x;
   }
@@ -187,18 +204,18 @@ class SlsqpProjection {
   static void Inequalities(unsigned m, double* result, unsigned n, const double* x, double* grad,
                            void* data) {
     auto* p = static_cast<Problem<M>*>(data);
-    p->Update(x);
+    p->Update(x, grad != nullptr);
     Eigen::Map<Eigen::VectorXd>(result, m) = -p->cache.g;
     if (grad != nullptr) RowMajorMap(grad, m, n) = -p->cache.J_g_x;
   }
 
   template <class M>
-  RetractionResult Solve(const M& cmc, const typename M::Point& z, const typename M::Point& start,
-                         const typename M::Frame* cached, typename M::Point* y_out) const {
+  RetractionResult Solve(const M& cmc, const typename M::Point& z, const typename M::Frame* frame,
+                         typename M::Point* y_out) const {
     const Tolerances& tol = options_.tolerances;
     RetractionResult result;
     result.violation = std::numeric_limits<double>::infinity();
-    if (!z.allFinite() || !start.allFinite()) {
+    if (!z.allFinite()) {
       result.status = RetractionStatus::kEvaluationFailed;
       return result;
     }
@@ -207,22 +224,36 @@ class SlsqpProjection {
     problem.cmc = &cmc;
     problem.z = &z;
     problem.n = static_cast<int>(z.size());
-    // The frame's values at x are reused unless it could not evaluate them.
-    if (cached != nullptr && cached->status != FrameStatus::kEvaluationFailed) {
-      problem.cache.x = cached->x;
-      problem.cache.h = cached->h;
-      problem.cache.g = cached->g;
-      problem.cache.J_h_x = cached->J_h_x;
-      problem.cache.J_g_x = cached->J_g_x;
-    } else {
-      problem.cache.x = start;
-      if (cmc.EvaluateJacobians(start, &problem.cache.h, &problem.cache.g, &problem.cache.J_h_x,
-                                &problem.cache.J_g_x) != EvalStatus::kOk) {
+    // The frame's values at x are reused when SLSQP starts there (a frame that could not
+    // evaluate them is no start).
+    const bool frame_ok = frame != nullptr && frame->status != FrameStatus::kEvaluationFailed;
+    bool from_frame = frame_ok && options_.start_at_frame_point;
+    double viol_z = std::numeric_limits<double>::infinity();  // violation at z, when known
+    if (!from_frame) {
+      problem.cache.x = z;
+      if (cmc.EvaluateJacobians(z, &problem.cache.h, &problem.cache.g, &problem.cache.J_h_x,
+                                &problem.cache.J_g_x) == EvalStatus::kOk) {
+        viol_z = M::Violation(problem.cache.h, problem.cache.g);
+      } else if (frame_ok) {
+        from_frame = true;  // z is outside the functors' domain; x is not
+      } else {
         result.status = RetractionStatus::kEvaluationFailed;
         return result;
       }
     }
-    problem.have_cache = true;
+    if (from_frame) {
+      problem.cache.x = frame->x;
+      problem.cache.h = frame->h;
+      problem.cache.g = frame->g;
+      problem.cache.J_h_x = frame->J_h_x;
+      problem.cache.J_g_x = frame->J_g_x;
+      typename M::EqualityValues hz;
+      typename M::InequalityValues gz;
+      if (cmc.Evaluate(z, &hz, &gz) == EvalStatus::kOk) viol_z = M::Violation(hz, gz);
+    }
+    problem.have_values = true;
+    problem.have_jacobians = true;
+    const typename M::Point start = problem.cache.x;
     const int n = problem.n;
     const int nh = static_cast<int>(problem.cache.h.size());
     const int ng = static_cast<int>(problem.cache.g.size());
@@ -236,21 +267,11 @@ class SlsqpProjection {
     // A feasible target is its own projection: hand it back exactly. (SLSQP would get there too,
     // but only up to its line-search round-off, which the derivative check DR_x(0) = id notices
     // for small steps in the interior.)
-    {
-      double viol_z = result.violation;  // start == z unless Retract started at the frame point
-      if (start != z) {
-        typename M::EqualityValues hz;
-        typename M::InequalityValues gz;
-        viol_z = cmc.Evaluate(z, &hz, &gz) == EvalStatus::kOk
-                     ? M::Violation(hz, gz)
-                     : std::numeric_limits<double>::infinity();
-      }
-      if (viol_z <= tol.feasibility) {
-        *y_out = z;
-        result.violation = viol_z;
-        result.status = RetractionStatus::kSuccess;
-        return result;
-      }
+    if (viol_z <= tol.feasibility) {
+      *y_out = z;
+      result.violation = viol_z;
+      result.status = RetractionStatus::kSuccess;
+      return result;
     }
 
     std::vector<double> y(start.data(), start.data() + n);
@@ -280,7 +301,6 @@ class SlsqpProjection {
       } catch (const nlopt::roundoff_limited&) {
         usable = true;  // the line search stalled; the point is often the answer: certify it
       }
-      result.iterations = opt.get_numevals();
     } catch (const nlopt::forced_stop&) {
       if (problem.eval_status != EvalStatus::kOk) {
         failure = RetractionStatus::kEvaluationFailed;
@@ -298,6 +318,7 @@ class SlsqpProjection {
     } catch (...) {
       failure = RetractionStatus::kSolverFailed;
     }
+    result.iterations = problem.evaluations;
     if (!usable) {
       result.status = failure;
       return result;
@@ -310,12 +331,20 @@ class SlsqpProjection {
       result.status = RetractionStatus::kSolverFailed;
       return result;
     }
-    if (cmc.EvaluateJacobians(s.x, &s.h, &s.g, &s.J_h_x, &s.J_g_x) != EvalStatus::kOk) {
+    RetractionStatus polish = RetractionStatus::kSuccess;
+    double viol = std::numeric_limits<double>::infinity();
+    if (cmc.EvaluateJacobians(s.x, &s.h, &s.g, &s.J_h_x, &s.J_g_x) == EvalStatus::kOk) {
+      viol = M::Violation(s.h, s.g);
+      polish = Polish(cmc, z, &s, &viol, &result.iterations);
+    } else if (cmc.Evaluate(s.x, &s.h, &s.g) == EvalStatus::kOk) {
+      // Values but no finite Jacobian at SLSQP's point (its line search only needed values):
+      // certify without polishing.
+      viol = M::Violation(s.h, s.g);
+      polish = RetractionStatus::kEvaluationFailed;
+    } else {
       result.status = RetractionStatus::kEvaluationFailed;
       return result;
     }
-    double viol = M::Violation(s.h, s.g);
-    const RetractionStatus polish = Polish(cmc, z, &s, &viol, &result.iterations);
     result.violation = viol;
     if (viol <= tol.feasibility) {
       *y_out = s.x;
@@ -404,7 +433,7 @@ class SlsqpProjection {
       // The step length estimates the distance to the projection: the iterate is kept only when
       // it shrank (Gauss-Newton diverges when |y - z| exceeds the radius of curvature; then
       // SLSQP's point is the better one).
-      if (k > 0 && !(step <= 0.5 * previous_step)) break;
+      if (k > 0 && !(step <= 0.9 * previous_step)) break;
       best = *s;
       best_viol = *viol;
       previous_step = step;

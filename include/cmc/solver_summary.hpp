@@ -17,7 +17,8 @@ enum class TerminationType {
   kConvergence,        // stationarity: |Proj_Omega(-B^T grad f)| <= gradient_tolerance (eq. 10)
   kFunctionTolerance,  // an accepted step changed f by <= function_tolerance * max(1, |f|), or
                        // (trust-region drivers) moved x by <= step_tolerance * (1 + |x|)
-  kMaxIterations,      // max_iterations accepted steps were taken
+  kMaxIterations,      // the iteration cap was reached (GD: accepted steps; trust-region
+                       // drivers: accepted and rejected steps together)
   kLineSearchFailed,   // no step gave sufficient decrease with a successful retraction
                        // within the allowed step reductions; x is the last feasible iterate
   kInfeasibleStart,    // x0 is infeasible and its projection onto M failed; x is unchanged
@@ -61,7 +62,7 @@ struct IterationSummary {
 struct Summary {
   TerminationType termination = TerminationType::kInvalidInput;
   std::string message;
-  std::string solver;                 // driver and retraction policy
+  std::string solver;                 // the driver's name
   int iterations = 0;                 // accepted steps
   double initial_cost = 0.0;          // at the feasible start
   double final_cost = 0.0;

@@ -8,11 +8,11 @@
 //   cmc::Vector<2> theta;
 //   half_sphere.ProjectOntoCone(&ts, -half_sphere.ToTangent(ts, grad_f), &theta);   // eq. 10
 //
-// How B is built: one Householder QR of [grad h, grad g_active] (N x (nh + na)). Its first nh
-// reflections depend on grad h only, so Q's last N - nh columns are an orthonormal basis of the
-// null space of dh whatever the active set. In that basis K is lower-triangular in its first na
-// columns and zero after (the paper's "specially devised basis" with Omega = H^n_m), and the
-// diagonal of R measures independence (eq. 5).
+// How B is built: one Householder QR of [grad h, grad g_active] (N x (nh + na)); the basis is
+// Q's last N - nh columns under the first nh reflections only, which depend on grad h alone.
+// So B is an orthonormal basis of the null space of dh that does not change with the active set
+// (B = I without equalities), and the diagonal of R tells whether eq. 5 holds: column j is
+// dependent when its part orthogonal to the columns before it is below Tolerances::rank.
 #pragma once
 
 #include <cmath>

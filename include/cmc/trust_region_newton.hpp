@@ -34,6 +34,14 @@ struct LagrangianNewtonModel {
     return EvaluateCostGradient(cost, x, f, grad);
   }
 
+  template <class Cost, class P>
+  EvalStatus Decrease(const Cost& cost, const P&, const P& y, double f, double* f_new,
+                      double* decrease) const {
+    const EvalStatus s = EvaluateCost(cost, y, f_new);
+    if (s == EvalStatus::kOk) *decrease = f - *f_new;
+    return s;
+  }
+
   // grad of the Lagrangian at y with the frame's multipliers.
   template <class M, class Cost>
   static EvalStatus LagrangianGradient(const M& manifold, const Cost& cost,

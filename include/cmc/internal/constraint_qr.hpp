@@ -46,12 +46,8 @@ class ConstraintQr {
   void NullSpace(int k, Matrix<N, Cols>* basis) const {
     const int n = rows_ - k;
     basis->setZero(rows_, n);
-    for (int i = 0; i < n; ++i) {
-      Vector<N> e = Vector<N>::Zero(rows_);
-      e[k + i] = 1.0;
-      if (cols_ > 0) qr_.ApplyQ(&e, k);
-      basis->col(i) = e;
-    }
+    basis->bottomRows(n).setIdentity();
+    if (cols_ > 0 && k > 0) qr_.ApplyQToColumns(basis, k);
   }
 
   /// d = argmin |d| s.t. A^T d = rhs, for A of full column rank (the min-norm Newton step).

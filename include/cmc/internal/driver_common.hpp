@@ -76,7 +76,7 @@ bool PrepareStart(const M& manifold, const Cost& cost, const Policy& policy, con
   return true;
 }
 
-// Maps a frame status to the termination it causes (kConvergence = no problem).
+// True (with the summary's termination and message set) when the frame cannot be used.
 inline bool FrameFailed(FrameStatus s, Summary* summary) {
   if (IsUsable(s)) return false;
   summary->termination = s == FrameStatus::kEvaluationFailed ? TerminationType::kEvaluationFailed

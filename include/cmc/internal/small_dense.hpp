@@ -69,6 +69,21 @@ class HouseholderQr {
     if (below > 0) v->tail(below) -= s * qr_.col(j).tail(below);
   }
 
+  /// B <- Q_count B for a block of columns at once (Q_count = H_0 ... H_{count-1}): one rank-one
+  /// update per reflection instead of one pass per column.
+  template <class B>
+  void ApplyQToColumns(B* b, int count) const {
+    for (int j = count - 1; j >= 0; --j) {
+      if (tau_[j] == 0.0) continue;
+      const int below = rows() - j - 1;
+      auto w = b->row(j).eval();  // w = tau v^T B with v = [1; stored tail]
+      if (below > 0) w.noalias() += qr_.col(j).tail(below).transpose() * b->bottomRows(below);
+      w *= tau_[j];
+      b->row(j) -= w;
+      if (below > 0) b->bottomRows(below).noalias() -= qr_.col(j).tail(below) * w;
+    }
+  }
+
   /// Q^T v using the first `count` reflections (all by default).
   template <class V>
   void ApplyQt(V* v, int count = -1) const {

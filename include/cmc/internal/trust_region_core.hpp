@@ -59,6 +59,7 @@ namespace internal {
 template <class Model, class Retraction>
 class TrustRegionDriver {
   static constexpr double kRoundOff = 8.0 * std::numeric_limits<double>::epsilon();
+  static constexpr double kNearlyStationary = 1e-6;
 
  public:
   TrustRegionOptions options;
@@ -184,19 +185,24 @@ class TrustRegionDriver {
       ++summary.retractions;
       inner += r.iterations;
       double f_new = std::numeric_limits<double>::infinity();
+      double actual = -std::numeric_limits<double>::infinity();
       if (r.ok()) {
         ++summary.cost_evaluations;
-        if (EvaluateCost(cost, y, &f_new) != EvalStatus::kOk)
+        if (model.Decrease(cost, *x, y, f, &f_new, &actual) != EvalStatus::kOk) {
           f_new = std::numeric_limits<double>::infinity();
+          actual = -std::numeric_limits<double>::infinity();
+        }
       } else {
         ++summary.failed_retractions;
       }
-      const double actual = f - f_new;
       const double rho = predicted > 0.0 ? actual / predicted : (actual > 0.0 ? 1.0 : -1.0);
       if (!(r.ok() && std::isfinite(f_new) && rho > options.min_ratio && actual >= 0.0)) {
         // A model decrease below the round-off of f cannot be confirmed by any step: x is
         // stationary to machine precision (the stationarity tolerance was set below it).
-        if (r.ok() && predicted <= kRoundOff * std::max(1.0, std::abs(f))) {
+        // (Only near stationarity: a tiny prediction can also come from a step blocked by a
+        // nearly active constraint, which is not convergence.)
+        if (r.ok() && predicted <= kRoundOff * std::max(1.0, std::abs(f)) &&
+            theta_cone.norm() <= kNearlyStationary * std::max(1.0, std::abs(f))) {
           summary.message = "predicted decrease at the round-off level of f";
           return finish(TerminationType::kFunctionTolerance);
         }

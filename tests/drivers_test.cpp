@@ -1,0 +1,160 @@
+// Tests of the trust-region drivers (cmc/levenberg_marquardt.hpp, cmc/trust_region_newton.hpp):
+// closed-form optima, KKT conditions with multiplier signs at corner optima, infeasible starts,
+// products, and the bad-input statuses.
+#include <cmath>
+#include <vector>
+
+#include <catch2/catch.hpp>
+
+#include <cmc/cmc.hpp>
+
+#include "test_problems.hpp"
+
+using cmc::Vector;
+
+namespace {
+
+// Residual form of the half-sphere energy with gravity 0: r = sqrt(k) (x - target).
+struct Spring {
+  static constexpr int kInputSize = 3, kOutputSize = 3;
+  Vector<3> target;
+  template <class T>
+  bool operator()(const Vector<3, T>& x, Vector<3, T>& r) const {
+    r = x - target.cast<T>();
+    return true;
+  }
+};
+
+// KKT at a dome point: grad f = sum_i mu_i grad g_i (active), mu >= 0, found by NNLS.
+void CheckDomeKkt(const Vector<3>& x, const Vector<3>& grad) {
+  const auto dome = cmc_test::MakeDome();
+  decltype(dome)::Frame frame;
+  REQUIRE(cmc::IsUsable(dome.Linearize(x, cmc::Tolerances{}, &frame)));
+  Vector<3> theta;
+  REQUIRE(dome.ProjectOntoCone(&frame, Vector<3>(-grad), &theta).status ==
+          cmc::QpStatus::kSolved);
+  CHECK(theta.norm() < 1e-8);  // -grad f is in the normal cone
+  for (int k = 0; k < frame.cone_multipliers.size(); ++k) CHECK(frame.cone_multipliers[k] >= 0.0);
+}
+
+}  // namespace
+
+TEST_CASE("trust-region Newton reaches the half-sphere closed form", "[newton][half-sphere]") {
+  const auto m = cmc_test::MakeHalfSphere();
+  const std::vector<cmc_test::PotentialEnergy> cases = {
+      {Vector<3>(0.0, -2.0, -1.0), 0.0, 1.0},  // equator
+      {Vector<3>(1.0, 1.0, 2.0), 1.0, 1.0},    // interior
+      {Vector<3>(2.0, -1.0, 0.5), 9.81, 1.0}}; // equator, gravity
+  for (const auto& e : cases) {
+    for (const Vector<3>& start : {Vector<3>(0, 0, 1), Vector<3>(-1, 0, 0), Vector<3>(3, 1, -2)}) {
+      Vector<3> x = start;
+      std::vector<double> violations;
+      const cmc::Summary s = cmc::TrustRegionNewton<>{}.Solve(
+          m, e, &x,
+          [&](const cmc::IterationSummary&, const Vector<3>& xi) {
+            violations.push_back(m.MaxViolation(xi));
+          });
+      INFO(s.FullReport());
+      CHECK(s.converged());
+      CHECK((x - cmc_test::HalfSphereMinimizer(e)).norm() < 1e-7);
+      for (double v : violations) CHECK(v <= 1e-10);
+      CHECK(s.iterations < 30);  // superlinear: a handful of steps, not hundreds
+    }
+  }
+}
+
+TEST_CASE("Levenberg-Marquardt: half-sphere spring, interior and equator", "[lm][half-sphere]") {
+  const auto m = cmc_test::MakeHalfSphere();
+  for (const Vector<3>& target : {Vector<3>(0.5, 0.5, 2.0), Vector<3>(1.0, -2.0, -0.5)}) {
+    Vector<3> x(0, 0, 1);
+    const cmc::Summary s =
+        cmc::LevenbergMarquardt<>{}.Solve(m, cmc::SumOfSquares{Spring{target}}, &x);
+    INFO(s.FullReport());
+    CHECK(s.converged());
+    const cmc_test::PotentialEnergy e{target, 0.0, 1.0};
+    // Large residuals (|r| ~ 1 at the optimum): Gauss-Newton converges linearly, and the ratio
+    // test cannot verify decreases below the retraction's feasibility noise (~1e-13 in f), which
+    // bounds |x - x*| near sqrt(1e-13 / curvature) ~ 3e-7. 1e-6 is the accuracy asked of cmc.
+    CHECK((x - cmc_test::HalfSphereMinimizer(e)).norm() < 1e-6);
+    CHECK(s.max_violation <= 1e-10);
+  }
+}
+
+TEST_CASE("Newton at a dome corner: KKT with non-negative multipliers", "[newton][kkt]") {
+  const auto dome = cmc_test::MakeDome();
+  Vector<3> x(0.1, 0.2, 0.3);
+  const cmc::Summary s = cmc::TrustRegionNewton<>{}.Solve(dome, cmc_test::PullToRim{}, &x);
+  INFO(s.FullReport());
+  CHECK(s.converged());
+  CHECK((x - Vector<3>(1, 0, 0)).norm() < 1e-8);
+  CHECK(s.active_set.size() == 2);
+  double f;
+  Vector<3> grad;
+  REQUIRE(cmc::EvaluateCostGradient(cmc_test::PullToRim{}, x, &f, &grad) == cmc::EvalStatus::kOk);
+  CheckDomeKkt(x, grad);
+}
+
+TEST_CASE("a boundary is released when its multiplier would be negative", "[newton][lm]") {
+  // Start on the equator with the optimum in the interior: z >= 0 is active at x0 and must be
+  // left (the step QP drops it) rather than slid along.
+  const auto m = cmc_test::MakeHalfSphere();
+  const cmc_test::PotentialEnergy e{Vector<3>(0.0, 0.3, 2.0), 0.0, 1.0};
+  Vector<3> x(1, 0, 0);
+  const cmc::Summary s = cmc::TrustRegionNewton<>{}.Solve(m, e, &x);
+  CHECK(s.converged());
+  CHECK(s.active_set.empty());
+  CHECK((x - cmc_test::HalfSphereMinimizer(e)).norm() < 1e-7);
+  Vector<3> y(1, 0, 0);
+  const cmc::Summary l =
+      cmc::LevenbergMarquardt<>{}.Solve(m, cmc::SumOfSquares{Spring{e.target}}, &y);
+  CHECK(l.converged());
+  CHECK((y - x).norm() < 1e-6);  // LM's accuracy floor on this large-residual problem (above)
+}
+
+TEST_CASE("LM on a product: the coupled pair converges, every iterate feasible",
+          "[lm][product]") {
+  const auto hs = cmc_test::MakeHalfSphere();
+  const cmc::Product p{hs, hs};
+  Vector<6> x;
+  x << 0, 0, 1, 0.3, 0.3, 0.3;  // second point infeasible: projected first
+  int calls = 0;
+  double worst = 0.0;
+  const cmc::Summary s = cmc::LevenbergMarquardt<>{}.Solve(
+      p, cmc::SumOfSquares{cmc_test::CoupledPair{}}, &x,
+      [&](const cmc::IterationSummary&, const Vector<6>& xi) {
+        ++calls;
+        worst = std::max(worst, p.MaxViolation(xi));
+      });
+  INFO(s.FullReport());
+  CHECK(s.converged());
+  CHECK(s.start_projected);
+  CHECK(worst <= 1e-10);
+  CHECK(calls == s.iterations + 1);
+  // Same stationary point as gradient descent.
+  Vector<6> z;
+  z << 0, 0, 1, 0.3, 0.3, 0.3;
+  const cmc::Summary g = cmc::GradientDescent<>{}.Solve(p, cmc::SumOfSquares{cmc_test::CoupledPair{}}, &z);
+  CHECK(g.converged());
+  CHECK(std::abs(g.final_cost - s.final_cost) < 1e-9);
+}
+
+TEST_CASE("trust-region drivers: bad input gives statuses", "[newton][lm][bad-input]") {
+  const auto m = cmc_test::MakeHalfSphere();
+  Vector<3> x(0, 0, 1);
+  CHECK(cmc::TrustRegionNewton<>{}.Solve(m, cmc_test::NanCost{}, &x).termination ==
+        cmc::TerminationType::kEvaluationFailed);
+  const cmc::Cmc empty{cmc::Equalities{cmc_test::Sphere<3>{}}, cmc::Inequalities{cmc_test::AboveTwo{}}};
+  Vector<3> y(0, 0, 1);
+  const cmc::Summary s = cmc::TrustRegionNewton<>{}.Solve(empty, cmc_test::PotentialEnergy{}, &y);
+  CHECK(s.termination == cmc::TerminationType::kInfeasibleStart);
+  CHECK(y == Vector<3>(0, 0, 1));
+  const cmc::Cmc dep{cmc::Equalities{cmc_test::DependentPair{}}};
+  Vector<3> z(1, 0, 0);
+  CHECK(cmc::LevenbergMarquardt<>{}
+            .Solve(dep, cmc::SumOfSquares{Spring{Vector<3>(0, 1, 0)}}, &z)
+            .termination == cmc::TerminationType::kRankDeficient);
+  cmc::TrustRegionNewton<> bad;
+  bad.options.min_ratio = 0.5;
+  CHECK(bad.Solve(m, cmc_test::PotentialEnergy{}, &x).termination ==
+        cmc::TerminationType::kInvalidInput);
+}
