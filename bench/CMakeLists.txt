@@ -33,3 +33,9 @@ if(CMC_BUILD_TESTS)
     COMMAND hs_suite --problems ${CMAKE_CURRENT_SOURCE_DIR}/hs/hs_problems.json
             --require-solved 30 --require-iterate-violation 1e-9)
 endif()
+
+# Newton projection against the SLSQP policy on the same retractions.
+add_executable(retraction_policies_benchmark retraction_policies_benchmark.cpp)
+target_link_libraries(retraction_policies_benchmark PRIVATE cmc::nlopt benchmark::benchmark)
+target_include_directories(retraction_policies_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+cmc_warnings(retraction_policies_benchmark)

@@ -22,6 +22,11 @@ if(nlohmann_json_FOUND)
   target_compile_definitions(cmc_tests PRIVATE
     CMC_HS_PROBLEMS_FILE="${PROJECT_SOURCE_DIR}/bench/hs/hs_problems.json")
 endif()
+# The NLopt SLSQP retraction policy, when NLopt is installed.
+if(NLopt_FOUND)
+  target_sources(cmc_tests PRIVATE slsqp_projection_test.cpp)
+  target_link_libraries(cmc_tests PRIVATE cmc::nlopt)
+endif()
 catch_discover_tests(cmc_tests)
 
 # Misuse must fail to compile with a message that starts with "cmc:". Each case is a target

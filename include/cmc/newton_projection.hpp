@@ -267,7 +267,8 @@ class NewtonProjection {
         for (int i = 0; i < ng; ++i)
           if (working[i] || gt[i] < 0.0) kept[nk++] = i;
         Qr soc;
-        soc.Compute(internal::StackGradients<M>(s.J_h_x, s.J_g_x, kept.head(nk)), tol.rank);
+        soc.Compute(internal::StackGradients<M>(s.J_h_x, s.J_g_x, internal::Head(kept, nk)),
+                    tol.rank);
         if (soc.full_rank()) {
           typename Qr::Coeffs rhs(nh + nk);
           rhs.head(nh) = -ht;

@@ -370,8 +370,10 @@ class SlsqpProjection {
   // keeps the work it is good at: finding the active set from any start. A step is taken only
   // while its multipliers have the sign of a projection (else SLSQP's active set is not the
   // projection's and the step would pin a constraint the projection leaves), it keeps the other
-  // inequalities feasible, and it does not increase the violation beyond the polishing target.
-  // Returns kRankDeficient / kEvaluationFailed when a step cannot be computed at an infeasible
+  // inequalities feasible, and it does not increase the violation beyond the polishing target;
+  // an iterate is kept only if the step from it is at most 0.9 times the previous one (the
+  // step length estimates the remaining error; Gauss-Newton diverges once |y - z| exceeds the
+  // radius of curvature, and then SLSQP's own point is the one returned). Returns kRankDeficient / kEvaluationFailed when a step cannot be computed at an infeasible
   // point, kSuccess otherwise (whether or not the point became feasible).
   template <class M>
   RetractionStatus Polish(const M& cmc, const typename M::Point& z, Values<M>* s, double* viol,
@@ -420,7 +422,11 @@ class SlsqpProjection {
       // z - (y + d) = A c: c are the multipliers of the step (c = -lambda for inequalities).
       const typename Qr::Coeffs c = qr.LeastSquares(r);
       bool signs_ok = true;
-      const double cscale = 1e-8 * (1.0 + (nh + nr > 0 ? c.cwiseAbs().maxCoeff() : 0.0));
+      // (A plain loop: Eigen's vectorized maxCoeff on a max-size-1 vector draws a spurious
+      // -Warray-bounds from GCC 12.)
+      double cmax = 0.0;
+      for (int j = 0; j < nh + nr; ++j) cmax = std::max(cmax, std::abs(c[j]));
+      const double cscale = 1e-8 * (1.0 + cmax);
       for (int j = 0; j < nr; ++j) signs_ok = signs_ok && c[nh + j] <= cscale;
       // Wrong signs: SLSQP's active set is not the projection's; only restore feasibility.
       if (!signs_ok && *viol <= tol.feasibility) break;

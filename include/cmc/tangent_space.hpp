@@ -125,7 +125,7 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
     for (int j = 0; j < ts->active.size() && j < ts->cone_working_set.size(); ++j)
       if (ts->active[j] == active[k] && ts->cone_working_set[j]) warm[k] = true;
   }
-  ts->active = active.head(na);
+  ts->active = internal::Head(active, na);
   ts->cone_working_set = warm;
   const int nh = static_cast<int>(ts->h.size());
   if (nh > x.size()) return ts->status = FrameStatus::kEqualityRankDeficient;

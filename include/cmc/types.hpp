@@ -26,6 +26,9 @@ constexpr int SizeMul(int a, int b) { return (a == Dynamic || b == Dynamic) ? Dy
 // Storage order Eigen accepts for a Rows x Cols matrix (row vectors must be row-major).
 // Storage order Eigen accepts: a matrix whose (maximum) shape is a row vector must be
 // row-major, one whose (maximum) shape is a column vector column-major.
+constexpr int NonZeroBound(int size, int max_size) {
+  return size == Dynamic && max_size == 0 ? 1 : max_size;
+}
 constexpr int StorageFor(int max_rows, int max_cols) {
   return (max_rows == 1 && max_cols != 1) ? Eigen::RowMajor : Eigen::ColMajor;
 }
@@ -39,9 +42,14 @@ template <int Rows, int Cols, class T = double>
 using Matrix = Eigen::Matrix<T, Rows, Cols, internal::StorageFor(Rows, Cols)>;
 
 /// Rows x Cols (either may be Dynamic) with storage bounded by MaxRows x MaxCols.
+/// A run-time dimension bounded by 0 (say, the active set of a Cmc without inequalities) gets
+/// a bound of 1: Eigen's debug assertions misfire on dynamic sizes with a maximum of 0.
 template <int Rows, int Cols, int MaxRows, int MaxCols, class T = double>
 using MatrixMax =
-    Eigen::Matrix<T, Rows, Cols, internal::StorageFor(MaxRows, MaxCols), MaxRows, MaxCols>;
+    Eigen::Matrix<T, Rows, Cols,
+                  internal::StorageFor(internal::NonZeroBound(Rows, MaxRows),
+                                       internal::NonZeroBound(Cols, MaxCols)),
+                  internal::NonZeroBound(Rows, MaxRows), internal::NonZeroBound(Cols, MaxCols)>;
 
 /// A vector of run-time length at most MaxN (MaxN may be Dynamic: then unbounded, heap).
 template <int MaxN, class T = double>
@@ -67,4 +75,16 @@ using IndexList = BoundedVector<MaxN, int>;
 template <int MaxN>
 using FlagList = BoundedVector<MaxN, bool>;
 
+namespace internal {
+
+// The first n entries of a bounded list as a new list. (Eigen's head() asserts on lists whose
+// maximum size is 0, e.g. the active set of a Cmc without inequalities, in debug builds.)
+template <class V>
+V Head(const V& v, int n) {
+  V out(n);
+  for (int i = 0; i < n; ++i) out[i] = v[i];
+  return out;
+}
+
+}  // namespace internal
 }  // namespace cmc
