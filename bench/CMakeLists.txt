@@ -39,3 +39,9 @@ add_executable(retraction_policies_benchmark retraction_policies_benchmark.cpp)
 target_link_libraries(retraction_policies_benchmark PRIVATE cmc::nlopt benchmark::benchmark)
 target_include_directories(retraction_policies_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 cmc_warnings(retraction_policies_benchmark)
+
+# Cost of one LM iteration as the product grows (10, 100, 1000 half-sphere points).
+add_executable(lm_scaling_benchmark lm_scaling_benchmark.cpp)
+target_link_libraries(lm_scaling_benchmark PRIVATE cmc::cmc benchmark::benchmark)
+target_include_directories(lm_scaling_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+cmc_warnings(lm_scaling_benchmark)

@@ -3,6 +3,10 @@
 
 add_executable(half_sphere half_sphere.cpp)
 target_link_libraries(half_sphere PRIVATE cmc::cmc)
+if(NLopt_FOUND)  # --retraction slsqp
+  target_link_libraries(half_sphere PRIVATE cmc::nlopt)
+  target_compile_definitions(half_sphere PRIVATE CMC_HAVE_NLOPT)
+endif()
 cmc_warnings(half_sphere)
 
 add_executable(fig3_corners fig3_corners.cpp)
@@ -37,6 +41,12 @@ if(Python3_Interpreter_FOUND)
     --start 3,4,-1 --target 0,-2,-1 --gravity 0)
   add_half_sphere_test(half_sphere_stiff_interior interior
     --start -1,0,0 --target -0.5,0.3,3 --gravity 2 --stiffness 5)
+  # The SLSQP retraction policy must reach the same (closed-form) minimizers.
+  if(NLopt_FOUND)
+    add_half_sphere_test(half_sphere_slsqp_equator equator --retraction slsqp)
+    add_half_sphere_test(half_sphere_slsqp_interior interior
+      --target 1,1,2 --gravity 1 --retraction slsqp)
+  endif()
 endif()
 
 # The paper's estimation scenario: exits non-zero unless both drivers converge and LM needs

@@ -1,7 +1,8 @@
 // examples/half_sphere.cpp: the paper's Fig. 4. A point on the half-sphere
 // x^2 + y^2 + z^2 = 1, z >= 0 minimizes its potential energy
 //   E(x) = gravity * z + stiffness / 2 * |x - target|^2
-// by Riemannian gradient descent (cmc::GradientDescent<>). Every iterate stays on the
+// by Riemannian gradient descent (cmc::GradientDescent, with the Newton-projection or, with
+// --retraction slsqp, the NLopt SLSQP retraction policy). Every iterate stays on the
 // half-sphere; the defaults slide from high on the sphere down onto the equator (z >= 0 active).
 //
 //   half_sphere                                  # progress table, report, closed form
@@ -15,6 +16,9 @@
 #include <vector>
 
 #include <cmc/cmc.hpp>
+#ifdef CMC_HAVE_NLOPT
+#include <cmc/slsqp_projection.hpp>
+#endif
 
 namespace {
 
@@ -71,18 +75,20 @@ struct Args {
   double gravity = 1.5;
   double stiffness = 1.0;
   bool json = false;
+  std::string retraction = "newton";  // or "slsqp" (NLopt), when built with NLopt
 };
 
 void Usage(std::FILE* out) {
   std::fprintf(out,
                "usage: half_sphere [--start x,y,z] [--target x,y,z] [--gravity G] "
-               "[--stiffness K] [--json] [--help]\n"
+               "[--stiffness K] [--retraction newton|slsqp] [--json] [--help]\n"
                "  minimizes G*z + K/2*|x - target|^2 on x^2+y^2+z^2 = 1, z >= 0\n"
                "  --start    initial point (default 0.3,0.2,0.93 normalized); a point off the\n"
                "             half-sphere is projected onto it first\n"
                "  --target   attraction point (default 2,-1,0.5)\n"
                "  --gravity  weight G (default 1.5)\n"
                "  --stiffness spring constant K (default 1)\n"
+               "  --retraction newton (default, cmc's Newton projection) or slsqp (NLopt SLSQP)\n"
                "  --json     print one JSON object (result and trajectory) instead of text\n");
 }
 
@@ -112,6 +118,21 @@ int ParseArgs(int argc, char** argv, Args* args) {
     }
     if (flag == "--json") {
       args->json = true;
+      continue;
+    }
+    if (flag == "--retraction") {
+      const std::string value = i + 1 < argc ? argv[++i] : "";
+#ifdef CMC_HAVE_NLOPT
+      const bool known = value == "newton" || value == "slsqp";
+#else
+      const bool known = value == "newton";  // slsqp needs a build with NLopt
+#endif
+      if (!known) {
+        std::fprintf(stderr, "half_sphere: bad value '%s' for --retraction\n", value.c_str());
+        Usage(stderr);
+        return 2;
+      }
+      args->retraction = value;
       continue;
     }
     const bool takes_value =
@@ -186,15 +207,26 @@ int main(int argc, char** argv) {
     if (!args.json) cmc::PrintProgress{std::cout}(it);
   };
 
+  // The retraction policy is a template parameter of the driver.
   Vector<3> x = args.start;
-  const cmc::Summary summary =
-      cmc::GradientDescent<>{}.Solve(half_sphere, energy, &x, record, progress);
+  cmc::Summary summary;
+#ifdef CMC_HAVE_NLOPT
+  if (args.retraction == "slsqp") {
+    summary = cmc::GradientDescent<cmc::SlsqpProjection>{}.Solve(half_sphere, energy, &x, record,
+                                                                progress);
+  } else
+#endif
+  {
+    summary = cmc::GradientDescent<cmc::NewtonProjection>{}.Solve(half_sphere, energy, &x, record,
+                                                                 progress);
+  }
   const double distance = unique ? (x - closed_form).norm() : NAN;
 
   if (args.json) {
     std::string out = "{\"status\": \"" + std::string(cmc::ToString(summary.termination)) + "\"";
     out += ", \"converged\": " + std::string(summary.converged() ? "true" : "false");
     out += ", \"message\": " + Quote(summary.message);
+    out += ", \"retraction\": " + Quote(args.retraction);
     out += ", \"start\": " + Arr(args.start);
     out += ", \"target\": " + Arr(args.target);
     out += ", \"gravity\": " + Num(args.gravity) + ", \"stiffness\": " + Num(args.stiffness);

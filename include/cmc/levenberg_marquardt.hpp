@@ -62,7 +62,7 @@ struct GaussNewtonModel {
       const typename M::Point row = J.row(i).transpose();
       JB.row(i) = manifold.ToTangent(*frame, row).transpose();
     }
-    *model = JB.transpose().lazyProduct(JB);
+    *model = JB.transpose() * JB;  // a real matrix product: JB is large for long chains
     return EvalStatus::kOk;
   }
 };

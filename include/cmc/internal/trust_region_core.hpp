@@ -30,7 +30,7 @@ namespace cmc {
 struct TrustRegionOptions {
   int max_iterations = 200;             // accepted and rejected steps together
   double gradient_tolerance = 1e-10;    // on |Proj_Omega(-B^T grad f)|
-  double function_tolerance = 1e-15;    // relative decrease of f on an accepted step
+  double function_tolerance = 1e-12;    // relative decrease of f on an accepted step
   double step_tolerance = 1e-14;        // an accepted |y - x| <= step_tolerance (1 + |x|) stops
   double initial_damping = 1e-6;        // lambda_0, relative to max(1, max diag A)
   double min_damping = 1e-14;           // relative floor
@@ -201,7 +201,11 @@ class TrustRegionDriver {
         // stationary to machine precision (the stationarity tolerance was set below it).
         // (Only near stationarity: a tiny prediction can also come from a step blocked by a
         // nearly active constraint, which is not convergence.)
-        if (r.ok() && predicted <= kRoundOff * std::max(1.0, std::abs(f)) &&
+        // The floor counts the round-off of f and what the retraction's own feasibility error
+        // (|grad f| times the violation it leaves) can move f by.
+        const double floor =
+            kRoundOff * std::max(1.0, std::abs(f)) + 10.0 * grad.norm() * r.violation;
+        if (r.ok() && predicted <= floor &&
             theta_cone.norm() <= kNearlyStationary * std::max(1.0, std::abs(f))) {
           summary.message = "predicted decrease at the round-off level of f";
           return finish(TerminationType::kFunctionTolerance);
