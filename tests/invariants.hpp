@@ -17,6 +17,7 @@
 
 #include <random>
 #include <type_traits>
+#include <vector>
 
 #include <catch2/catch.hpp>
 
@@ -167,6 +168,30 @@ void CheckInvariants(const M& m, const typename M::Point& x, std::mt19937& rng,
     CHECK(m.MaxViolation(yt) <= tol.feasibility);
     CHECK(ProjectionOptimality(m, yt, Point(x + v)) <= 1e-6 * (1.0 + v.norm()));
   }
+}
+
+// Random feasible points: projections of random ambient points with the Newton policy (the
+// invariants checked at them do not depend on how they were found).
+template <class M>
+std::vector<typename M::Point> FeasiblePoints(const M& m, int count, std::mt19937& rng,
+                                              double spread = 1.0) {
+  std::vector<typename M::Point> points;
+  cmc::NewtonProjection projection;
+  for (int i = 0; points.size() < static_cast<std::size_t>(count) && i < 20 * count; ++i) {
+    const auto z = RandomVector<typename M::Point>(m.ambient_size(), rng, spread);
+    typename M::Point y;
+    if (m.Project(projection, z, &y).ok()) points.push_back(y);
+  }
+  REQUIRE(points.size() == static_cast<std::size_t>(count));
+  return points;
+}
+
+// CheckInvariants with `policy` at `count` random feasible points.
+template <class M, class Policy = cmc::NewtonProjection>
+void CheckRandomPoints(const M& m, int count, unsigned seed, double spread = 1.0,
+                       const Policy& policy = Policy{}) {
+  std::mt19937 rng(seed);
+  for (const auto& x : FeasiblePoints(m, count, rng, spread)) CheckInvariants(m, x, rng, policy);
 }
 
 }  // namespace cmc_test

@@ -13,31 +13,7 @@
 
 using cmc::Vector;
 
-namespace {
-
-// Random feasible points: projections of random ambient points (the invariants checked at them
-// do not depend on how they were found), plus points pushed onto boundaries.
-template <class M>
-std::vector<typename M::Point> FeasiblePoints(const M& m, int count, std::mt19937& rng,
-                                              double spread = 1.0) {
-  std::vector<typename M::Point> points;
-  cmc::NewtonProjection projection;
-  for (int i = 0; points.size() < static_cast<std::size_t>(count) && i < 20 * count; ++i) {
-    const auto z = cmc_test::RandomVector<typename M::Point>(m.ambient_size(), rng, spread);
-    typename M::Point y;
-    if (m.Project(projection, z, &y).ok()) points.push_back(y);
-  }
-  REQUIRE(points.size() == static_cast<std::size_t>(count));
-  return points;
-}
-
-template <class M>
-void CheckRandomPoints(const M& m, int count, unsigned seed, double spread = 1.0) {
-  std::mt19937 rng(seed);
-  for (const auto& x : FeasiblePoints(m, count, rng, spread)) cmc_test::CheckInvariants(m, x, rng);
-}
-
-}  // namespace
+using cmc_test::CheckRandomPoints;
 
 TEST_CASE("invariants: half-sphere", "[manifold][invariants]") {
   const auto m = cmc_test::MakeHalfSphere();

@@ -20,27 +20,12 @@ using cmc::Vector;
 
 namespace {
 
-// Random feasible points: projections of random ambient points (as in manifold_test.cpp; the
-// points come from the Newton policy so that both policies are checked at the same points).
-template <class M>
-std::vector<typename M::Point> FeasiblePoints(const M& m, int count, std::mt19937& rng,
-                                              double spread = 1.0) {
-  std::vector<typename M::Point> points;
-  cmc::NewtonProjection projection;
-  for (int i = 0; points.size() < static_cast<std::size_t>(count) && i < 20 * count; ++i) {
-    const auto z = cmc_test::RandomVector<typename M::Point>(m.ambient_size(), rng, spread);
-    typename M::Point y;
-    if (m.Project(projection, z, &y).ok()) points.push_back(y);
-  }
-  REQUIRE(points.size() == static_cast<std::size_t>(count));
-  return points;
-}
+using cmc_test::FeasiblePoints;
 
+// The invariants with the SLSQP policy, at points found by the Newton policy.
 template <class M>
-void CheckRandomPoints(const M& m, int count, unsigned seed, double spread = 1.0) {
-  std::mt19937 rng(seed);
-  for (const auto& x : FeasiblePoints(m, count, rng, spread))
-    cmc_test::CheckInvariants(m, x, rng, cmc::SlsqpProjection{});
+void CheckRandomPointsWithSlsqp(const M& m, int count, unsigned seed, double spread = 1.0) {
+  cmc_test::CheckRandomPoints(m, count, seed, spread, cmc::SlsqpProjection{});
 }
 
 // Retracts the same random steps with both policies at random feasible points: both succeed
@@ -88,34 +73,34 @@ struct RefusesRight {
 
 TEST_CASE("slsqp invariants: half-sphere", "[slsqp][invariants]") {
   const auto m = cmc_test::MakeHalfSphere();
-  CheckRandomPoints(m, 25, 1);
+  CheckRandomPointsWithSlsqp(m, 25, 1);
   std::mt19937 rng(2);
   cmc_test::CheckInvariants(m, Vector<3>(1, 0, 0), rng, cmc::SlsqpProjection{});  // equator
   cmc_test::CheckInvariants(m, Vector<3>(0, 0, 1), rng, cmc::SlsqpProjection{});  // pole
-  CheckRandomPoints(cmc_test::MakeHalfSphereDynamic(), 10, 13);
+  CheckRandomPointsWithSlsqp(cmc_test::MakeHalfSphereDynamic(), 10, 13);
 }
 
 TEST_CASE("slsqp invariants: dome", "[slsqp][invariants]") {
   const auto m = cmc_test::MakeDome();
-  CheckRandomPoints(m, 25, 3);
+  CheckRandomPointsWithSlsqp(m, 25, 3);
   std::mt19937 rng(4);
   cmc_test::CheckInvariants(m, Vector<3>(1, 0, 0), rng, cmc::SlsqpProjection{});        // rim
   cmc_test::CheckInvariants(m, Vector<3>(0.2, 0.1, 0.3), rng, cmc::SlsqpProjection{});  // inside
 }
 
 TEST_CASE("slsqp invariants: the two sets of Fig. 3", "[slsqp][invariants]") {
-  CheckRandomPoints(cmc_test::MakeFig3Ball(), 25, 5);
-  CheckRandomPoints(cmc_test::MakeFig3Sphere(), 25, 6);
+  CheckRandomPointsWithSlsqp(cmc_test::MakeFig3Ball(), 25, 5);
+  CheckRandomPointsWithSlsqp(cmc_test::MakeFig3Sphere(), 25, 6);
 }
 
 TEST_CASE("slsqp invariants: a 12-dimensional CMC, fixed and Dynamic", "[slsqp][invariants]") {
-  CheckRandomPoints(cmc_test::MakeBig12(), 15, 7, 1.5);
-  CheckRandomPoints(cmc_test::MakeBig12Dynamic(), 5, 8, 1.5);
+  CheckRandomPointsWithSlsqp(cmc_test::MakeBig12(), 15, 7, 1.5);
+  CheckRandomPointsWithSlsqp(cmc_test::MakeBig12Dynamic(), 5, 8, 1.5);
 }
 
 TEST_CASE("slsqp invariants: a product (each factor retracted by SLSQP)", "[slsqp][product]") {
   const cmc::Product p{cmc_test::MakeHalfSphere(), cmc_test::MakeDome()};
-  CheckRandomPoints(p, 5, 9);
+  CheckRandomPointsWithSlsqp(p, 5, 9);
 }
 
 TEST_CASE("slsqp and newton give the same retraction", "[slsqp][newton]") {
