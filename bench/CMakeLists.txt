@@ -31,7 +31,7 @@ cmc_warnings(hs_suite)
 if(CMC_BUILD_TESTS)
   add_test(NAME hs_suite
     COMMAND hs_suite --problems ${CMAKE_CURRENT_SOURCE_DIR}/hs/hs_problems.json
-            --require-solved 30 --require-iterate-violation 1e-9)
+            --require-solved 31 --require-iterate-violation 1e-9)
 endif()
 
 # Newton projection against the SLSQP policy on the same retractions.

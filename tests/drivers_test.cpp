@@ -1,6 +1,7 @@
 // Tests of the trust-region drivers (cmc/levenberg_marquardt.hpp, cmc/trust_region_newton.hpp):
 // closed-form optima, KKT conditions with multiplier signs at corner optima, infeasible starts,
 // products, and the bad-input statuses.
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -37,7 +38,48 @@ void CheckDomeKkt(const Vector<3>& x, const Vector<3>& grad) {
   for (int k = 0; k < frame.cone_multipliers.size(); ++k) CHECK(frame.cone_multipliers[k] >= 0.0);
 }
 
+// x y >= 1 and x >= 0 (the branch in the positive quadrant), cost x + y: the minimizer (1, 1)
+// with multiplier 1. The Hessian of the Lagrangian, -[[0, 1], [1, 0]], is +1 along the
+// hyperbola and -1 across it.
+struct Hyperbola {
+  static constexpr int kInputSize = 2, kOutputSize = 2;
+  template <class T>
+  bool operator()(const Vector<2, T>& x, Vector<2, T>& g) const {
+    g[0] = x[0] * x[1] - 1.0;
+    g[1] = x[0];
+    return true;
+  }
+};
+struct SumOfCoordinates {
+  static constexpr int kInputSize = 2, kOutputSize = 1;
+  template <class T>
+  bool operator()(const Vector<2, T>& x, Vector<1, T>& f) const {
+    f[0] = x[0] + x[1];
+    return true;
+  }
+};
+
 }  // namespace
+
+TEST_CASE("trust-region Newton converges fast on a face whose Lagrangian is indefinite across it",
+          "[newton][convexify]") {
+  // Damping alone would need lambda > 1 to make the model convex, which caps the rate at 1/2
+  // per step (about 30 steps to 1e-8); convexifying across the face keeps Newton's rate.
+  const auto m = cmc::Cmc{cmc::Inequalities{Hyperbola{}}};
+  for (const Vector<2>& start : {Vector<2>(4.0, 1.0), Vector<2>(0.3, 5.0), Vector<2>(3.0, 3.0)}) {
+    Vector<2> x = start;
+    double worst = 0.0;
+    const cmc::Summary s = cmc::TrustRegionNewton<>{}.Solve(
+        m, SumOfCoordinates{}, &x, [&](const cmc::IterationSummary&, const Vector<2>& xi) {
+          worst = std::max(worst, m.MaxViolation(xi));
+        });
+    INFO(s.FullReport());
+    CHECK(s.converged());
+    CHECK((x - Vector<2>(1.0, 1.0)).norm() < 1e-8);
+    CHECK(s.iterations <= 10);
+    CHECK(worst <= 1e-10);
+  }
+}
 
 TEST_CASE("trust-region Newton reaches the half-sphere closed form", "[newton][half-sphere]") {
   const auto m = cmc_test::MakeHalfSphere();

@@ -157,3 +157,31 @@ TEST_CASE("convex QP meets its KKT conditions on random problems", "[qp]") {
   Flags active;
   CHECK(cmc::SolveConvexQp(H, c, A, b, &x, &active).status == cmc::QpStatus::kNumericalFailure);
 }
+
+TEST_CASE("convex QP lands exactly on its active rows despite a large gradient", "[qp]") {
+  // min 0.5 |x|^2 + c.x s.t. a.x >= 0 with c = -1e3 * (tilted normal): the minimizer is on the
+  // row. The Cholesky/LDP reduction alone leaves a.x ~ eps |c| off it, which is 1e-13 of model
+  // change against a tangential decrease that can be smaller (a trust-region solve's last step).
+  std::mt19937 rng(5);
+  std::normal_distribution<double> normal;
+  for (int trial = 0; trial < 50; ++trial) {
+    const int n = 2 + trial % 5;
+    Vec a(n), t(n);
+    for (int i = 0; i < n; ++i) {
+      a[i] = normal(rng);
+      t[i] = normal(rng);
+    }
+    a.normalize();
+    t -= t.dot(a) * a;  // tangential part, small
+    const Vec c = 1e3 * a - 1e-7 * t;
+    const Mat H = Mat::Identity(n, n);
+    Mat A = a.transpose();
+    Vec b = Vec::Zero(1), x;
+    Flags active;
+    REQUIRE(cmc::SolveConvexQp(H, c, A, b, &x, &active).status == cmc::QpStatus::kSolved);
+    CHECK(std::abs(a.dot(x)) <= 1e-15 * (1.0 + x.norm()));
+    CHECK((x - 1e-7 * t).norm() <= 1e-12);
+    const double model = 0.5 * x.squaredNorm() + c.dot(x);
+    CHECK(model < 0.0);  // better than x = 0
+  }
+}

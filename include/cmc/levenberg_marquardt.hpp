@@ -20,6 +20,7 @@ namespace internal {
 
 struct GaussNewtonModel {
   static constexpr const char* kName = "levenberg-marquardt";
+  static constexpr bool kSemidefinite = true;  // J^T J
 
   template <class M, class Cost>
   EvalStatus Gradient(const M&, const Cost& cost, const typename M::Point& x,

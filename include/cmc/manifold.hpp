@@ -292,6 +292,19 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     }
   }
 
+  /// Writes the cone-projection multiplier of every inequality (zero when inactive or not
+  /// blocking; call after ProjectOntoCone) into rows [row, row + ng) of *mu (pre-sized).
+  template <class MuVec>
+  void InequalityMultipliers(const Frame& frame, int row, MuVec* mu) const {
+    if constexpr (kNumInequalities != 0) {
+      mu->segment(row, num_inequalities_).setZero();
+      for (int k = 0; k < frame.cone_multipliers.size(); ++k)
+        (*mu)[row + frame.active[k]] = frame.cone_multipliers[k];
+    } else {
+      (void)frame, (void)row, (void)mu;
+    }
+  }
+
   /// Appends the indices of the active inequalities, offset by `offset`.
   template <class Out>
   void AppendActiveSet(const Frame& frame, int offset, Out* out) const {

@@ -77,6 +77,8 @@ class Euclidean {
   }
   template <class GMat, class GVec>
   void InequalityRows(const Frame&, int, int, GMat*, GVec*) const {}
+  template <class MuVec>
+  void InequalityMultipliers(const Frame&, int, MuVec*) const {}
   template <class Policy>
   RetractionResult Retract(const Policy&, const Frame& frame, const Point& v, Point* y) const {
     RetractionResult r;
@@ -234,6 +236,13 @@ class Composite {
   void InequalityRows(const F& frame, int row, int col, GMat* G, GVec* g) const {
     self().ForEach([&](auto i, const auto& m, const Offsets& o) {
       m.InequalityRows(Derived::Get(frame, i), row + o.inequality, col + o.tangent, G, g);
+    });
+  }
+
+  template <class F, class MuVec>
+  void InequalityMultipliers(const F& frame, int row, MuVec* mu) const {
+    self().ForEach([&](auto i, const auto& m, const Offsets& o) {
+      m.InequalityMultipliers(Derived::Get(frame, i), row + o.inequality, mu);
     });
   }
 

@@ -241,6 +241,41 @@ QpInfo SolveLeastDistance(const GMat& G, const BVec& b, UVec* u, Mask* active,
   return info;
 }
 
+namespace internal {
+
+// delta = argmin |delta| s.t. A_W delta = r_W over the rows W flagged in `on` (r has one entry
+// per row of A). False, and delta untouched, when those rows are (nearly) dependent.
+template <class AMat, class RVec, class Mask, class DVec>
+bool MinNormOnRows(const AMat& A, const RVec& r, const Mask& on, DVec* delta) {
+  constexpr int N = AMat::ColsAtCompileTime;
+  constexpr int MaxM = AMat::MaxRowsAtCompileTime;
+  const int n = static_cast<int>(A.cols());
+  int k = 0;
+  for (int i = 0; i < on.size(); ++i) k += on[i] ? 1 : 0;
+  if (k > n) return false;
+  Vector<N> d = Vector<N>::Zero(n);
+  if (k > 0) {
+    MatrixMax<N, Dynamic, AMat::MaxColsAtCompileTime, MaxM> At(n, k);
+    BoundedVector<MaxM> rw(k);
+    for (int i = 0, j = 0; i < on.size(); ++i) {
+      if (!on[i]) continue;
+      At.col(j) = A.row(i).transpose();
+      rw[j++] = r[i];
+    }
+    HouseholderQr<N, MaxM> qr;
+    qr.Compute(At);
+    for (int j = 0; j < k; ++j)
+      if (!(std::abs(qr.R(j, j)) > 1e-8 * At.col(j).norm())) return false;
+    const BoundedVector<MaxM> y = qr.SolveRt(rw, k);
+    for (int j = 0; j < k; ++j) d[j] = y[j];  // (head(k) = y trips -Warray-bounds at N = 1)
+    qr.ApplyQ(&d);
+  }
+  *delta = d;
+  return true;
+}
+
+}  // namespace internal
+
 /// Strictly convex QP: x = argmin 0.5 x^T H x + c^T x s.t. A x >= b (H positive definite),
 /// reduced to an LDP with the Cholesky factor of H.
 template <class HMat, class CVec, class AMat, class BVec, class XVec, class Mask>
@@ -265,7 +300,19 @@ QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b,
     x->setZero(H.rows());
     return info;
   }
+  // The LDP dual recovers u = -r / r_p from an NNLS residual whose last entry r_p shrinks like
+  // 1 / |bb|^2: with a large gradient u is then only accurate to ~1e-10 relative. On the
+  // active rows W it found, u is the min-norm solution of G_W u = bb_W; solve that directly.
+  Vector<N> u_w;
+  if (internal::MinNormOnRows(Gt.transpose(), bb, *active, &u_w)) u = u_w;
   *x = llt.SolveLt(Vector<N>(u - Linv_c));
+  // x = L^-T (u - L^-1 c) cancels |u| ~ |c| down to |x|: put x back exactly on the active rows
+  // (a model change of |lambda| eps |c| could otherwise exceed a tiny model decrease).
+  Vector<N> delta;
+  const BoundedVector<AMat::MaxRowsAtCompileTime> r = A.lazyProduct(*x) - b;
+  if (internal::MinNormOnRows(A, r, *active, &delta) &&
+      delta.norm() <= 1e-8 * (1.0 + x->norm()))
+    *x -= delta;
   return info;
 }
 

@@ -27,6 +27,7 @@ namespace internal {
 
 struct LagrangianNewtonModel {
   static constexpr const char* kName = "trust-region-newton";
+  static constexpr bool kSemidefinite = false;
 
   template <class M, class Cost>
   EvalStatus Gradient(const M&, const Cost& cost, const typename M::Point& x,

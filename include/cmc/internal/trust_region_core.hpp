@@ -1,7 +1,7 @@
 // cmc/internal/trust_region_core.hpp: the damped (Levenberg-Marquardt style) trust-region loop
 // shared by cmc::LevenbergMarquardt (Gauss-Newton model) and cmc::TrustRegionNewton (Hessian of
 // the Lagrangian). A Model computes f, grad f and the tangent-space model Hessian A at x; the
-// loop does the rest:
+// loop does the rest (Model::kSemidefinite says A >= 0 by construction):
 //   step    theta = argmin d.theta + 0.5 theta^T (A + lambda I) theta
 //                   s.t. g_i + (J_g B)_i theta >= 0 for every inequality  (active ones: the
 //                   tangent cone, so an active constraint is released exactly when its QP
@@ -9,6 +9,13 @@
 //   retract y = R_x(B theta) with the chosen policy (failure = rejection)
 //   ratio   rho = (f(x) - f(y)) / (-(d.theta + 0.5 theta^T A theta)); accept when rho > eta
 //   damping lambda *= max(1/3, 1 - (2 rho - 1)^3) on success, *= nu (nu doubling) on rejection
+// Convexification: the Hessian of the Lagrangian is positive definite at a minimizer only on the
+// face of the blocking constraints, not on the whole tangent space (a bilinear constraint adds
+// directions of negative curvature off the face). Raising lambda until A + lambda I is positive
+// definite would then shrink every step to a gradient step. Instead the model gets
+// sigma * sum_i u_i u_i^T over the unit rows u_i of the blocking constraints (positive cone
+// multiplier): zero on the face, a penalty on leaving it, with the smallest sigma in a
+// geometric sequence that makes the model positive definite.
 // Stationarity is tested on the cone-projected gradient |Proj_Omega(-B^T grad f)|.
 #pragma once
 
@@ -20,6 +27,7 @@
 #include "cmc/callbacks.hpp"
 #include "cmc/cost.hpp"
 #include "cmc/internal/driver_common.hpp"
+#include "cmc/internal/small_dense.hpp"
 #include "cmc/qp.hpp"
 #include "cmc/solver_summary.hpp"
 #include "cmc/tolerances.hpp"
@@ -55,6 +63,47 @@ struct TrustRegionOptions {
 };
 
 namespace internal {
+
+// A += 10 sigma * sum_{mu_i > 0} u_i u_i^T (u_i = G_i / |G_i|) with the smallest sigma in
+// {1e-2, 1e-1, ..., 1e6} * scale that makes A + sigma P + floor I positive definite (A is left
+// alone when it already is), and sigma = 1e6 * scale when none does.
+template <class Square, class GMat, class MuVec>
+void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Square* A) {
+  constexpr int N = Square::RowsAtCompileTime;
+  constexpr int MaxN = Square::MaxRowsAtCompileTime;
+  const int n = static_cast<int>(A->rows());
+  Cholesky<N, MaxN> llt;
+  auto definite = [&](const Square& M) {
+    Square H = M;
+    H.diagonal().array() += floor;
+    return llt.Compute(H);
+  };
+  if (definite(*A)) return;
+  Square P = Square::Zero(n, n);
+  bool any = false;
+  for (int i = 0; i < G.rows(); ++i) {
+    const double norm = G.row(i).norm();
+    if (!(mu[i] > 0.0) || !(norm > 0.0)) continue;
+    const Vector<N> u = G.row(i).transpose() / norm;
+    P.noalias() += u * u.transpose();
+    any = true;
+  }
+  if (!any) return;
+  for (double sigma = 1e-2 * scale; sigma <= 1e6 * scale; sigma *= 10.0) {
+    if (definite(Square(*A + sigma * P))) {
+      // One decade past the first definite sigma: at the threshold itself the model is
+      // singular across the face, and the step QP's Cholesky-based reduction loses all
+      // accuracy there.
+      *A += 10.0 * sigma * P;
+      return;
+    }
+  }
+  // Indefinite on the face itself (far from a minimizer): the largest sigma still leaves the
+  // damping only the face's negative curvature to cover, not the (often far larger) curvature
+  // across it. It pins the blocking constraints for this step, which a first-order step would
+  // not leave anyway (their multipliers are positive). HS116 stalls at x0 without it.
+  *A += 1e6 * scale * P;
+}
 
 template <class Model, class Retraction>
 class TrustRegionDriver {
@@ -96,8 +145,9 @@ class TrustRegionDriver {
     Tangent d, theta_cone;
     Square A;
     BoundedRowsMatrix<ng_max, n_max> G;
-    BoundedVector<ng_max> gvals;
+    BoundedVector<ng_max> gvals, multipliers;
     int num_active = 0;
+    double scale = 1.0;  // max(1, max |diag A|) before convexification: the unit of lambda
 
     auto fail = [&](TerminationType t, std::string message) {
       summary.termination = t;
@@ -125,6 +175,14 @@ class TrustRegionDriver {
       G.setZero(ng, n);
       gvals.setZero(ng);
       manifold.InequalityRows(frame, 0, 0, &G, &gvals);
+      scale = std::max(1.0, n > 0 ? A.diagonal().cwiseAbs().maxCoeff() : 1.0);
+      if constexpr (!Model::kSemidefinite) {  // a Gauss-Newton J^T J needs none of this
+        if (ng > 0) {
+          multipliers.setZero(ng);
+          manifold.InequalityMultipliers(frame, 0, &multipliers);
+          Convexify(G, multipliers, options.min_damping * scale, scale, &A);
+        }
+      }
       return true;
     };
     auto finish = [&](TerminationType t) {
@@ -148,8 +206,7 @@ class TrustRegionDriver {
     row.time_s = clock.seconds();
     if (!InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
 
-    auto scale_of = [&]() { return std::max(1.0, n > 0 ? A.diagonal().cwiseAbs().maxCoeff() : 1.0); };
-    double lambda = options.initial_damping * scale_of();
+    double lambda = options.initial_damping * scale;
     double nu = 2.0;
     FlagList<ng_max> working;
     Point y;
@@ -158,7 +215,6 @@ class TrustRegionDriver {
       if (theta_cone.norm() <= options.gradient_tolerance)
         return finish(TerminationType::kConvergence);
       if (k >= options.max_iterations) return finish(TerminationType::kMaxIterations);
-      const double scale = scale_of();
       if (lambda > options.max_damping * scale) {
         summary.message = "damping exceeded max_damping: no acceptable step";
         return finish(TerminationType::kLineSearchFailed);
