@@ -103,34 +103,20 @@ class GradientDescent {
     int num_active = 0;
     // Linearizes at *x: frame, f, grad, theta; false on failure (summary filled in).
     auto linearize = [&]() {
-      if (internal::FrameFailed(manifold.Linearize(*x, options.tolerances, &frame), &summary))
+      Tangent d;
+      if (!internal::LinearizeWithCost(
+              manifold, *x, options.tolerances,
+              [&](const typename M::Frame&, double* fx, Point* gx) {
+                return EvaluateCostGradient(cost, *x, fx, gx);
+              },
+              &frame, &f, &grad, &d, &theta, &summary))
         return false;
-      ++summary.gradient_evaluations;
-      if (EvaluateCostGradient(cost, *x, &f, &grad) != EvalStatus::kOk) {
-        summary.termination = TerminationType::kEvaluationFailed;
-        summary.message = "the cost returned false or NaN/Inf";
-        return false;
-      }
-      const Tangent d = manifold.ToTangent(frame, grad);
-      const QpInfo qp = manifold.ProjectOntoCone(&frame, Tangent(-d), &theta);
-      if (qp.status != QpStatus::kSolved) {
-        summary.termination = TerminationType::kQpFailed;
-        summary.message = std::string("cone projection: ") + ToString(qp.status);
-        return false;
-      }
       projected_grad = -manifold.ToAmbient(frame, theta);
-      summary.active_set.clear();
-      manifold.AppendActiveSet(frame, 0, &summary.active_set);
       num_active = static_cast<int>(summary.active_set.size());
       return true;
     };
-
     auto finish = [&](TerminationType t) {
-      summary.termination = t;
-      summary.final_cost = f;
-      summary.gradient_norm = theta.norm();
-      summary.total_time_s = clock.seconds();
-      return summary;
+      return internal::Finish(&summary, t, f, theta.norm(), clock);
     };
 
     if (!linearize()) {
@@ -138,12 +124,7 @@ class GradientDescent {
       return summary;
     }
     summary.initial_cost = f;
-    IterationSummary row;
-    row.cost = f;
-    row.gradient_norm = theta.norm();
-    row.num_active = num_active;
-    row.max_violation = summary.max_violation;
-    row.time_s = clock.seconds();
+    IterationSummary row = internal::StartRow(summary, f, theta.norm(), clock);
     if (!internal::InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
 
     double alpha = options.initial_step_size;

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "cmc/cost.hpp"
+#include "cmc/qp.hpp"
 #include "cmc/retraction.hpp"
 #include "cmc/solver_summary.hpp"
 #include "cmc/tangent_space.hpp"
@@ -83,6 +84,57 @@ inline bool FrameFailed(FrameStatus s, Summary* summary) {
                                                              : TerminationType::kRankDeficient;
   summary->message = ToString(s);
   return true;
+}
+
+// The CMC at x with the cost (Algorithm 1, steps a-b): the frame, f and its ambient gradient
+// (from `gradient(frame, &f, &grad)`, which returns an EvalStatus), d = B^T grad f, theta =
+// Proj_Omega(-d) and the active set in the summary. False, with the summary's termination and
+// message set, when any of it fails.
+template <class M, class GradientFn>
+bool LinearizeWithCost(const M& manifold, const typename M::Point& x, const Tolerances& tol,
+                       GradientFn&& gradient, typename M::Frame* frame, double* f,
+                       typename M::Point* grad, typename M::Tangent* d,
+                       typename M::Tangent* theta, Summary* summary) {
+  if (FrameFailed(manifold.Linearize(x, tol, frame), summary)) return false;
+  ++summary->gradient_evaluations;
+  const EvalStatus s = gradient(*frame, f, grad);
+  if (s != EvalStatus::kOk) {
+    summary->termination = TerminationType::kEvaluationFailed;
+    summary->message = std::string("the cost at an iterate: ") + ToString(s);
+    return false;
+  }
+  *d = manifold.ToTangent(*frame, *grad);
+  const QpInfo qp = manifold.ProjectOntoCone(frame, typename M::Tangent(-*d), theta);
+  if (qp.status != QpStatus::kSolved) {
+    summary->termination = TerminationType::kQpFailed;
+    summary->message = std::string("cone projection: ") + ToString(qp.status);
+    return false;
+  }
+  summary->active_set.clear();
+  manifold.AppendActiveSet(*frame, 0, &summary->active_set);
+  return true;
+}
+
+// Row 0 of the progress table: the feasible start.
+inline IterationSummary StartRow(const Summary& summary, double f, double gradient_norm,
+                                 const Stopwatch& clock) {
+  IterationSummary row;
+  row.cost = f;
+  row.gradient_norm = gradient_norm;
+  row.num_active = static_cast<int>(summary.active_set.size());
+  row.max_violation = summary.max_violation;
+  row.time_s = clock.seconds();
+  return row;
+}
+
+// Fills the final fields of the summary and returns it.
+inline Summary Finish(Summary* summary, TerminationType t, double f, double gradient_norm,
+                      const Stopwatch& clock) {
+  summary->termination = t;
+  summary->final_cost = f;
+  summary->gradient_norm = gradient_norm;
+  summary->total_time_s = clock.seconds();
+  return *summary;
 }
 
 }  // namespace cmc::internal

@@ -149,29 +149,21 @@ class TrustRegionDriver {
     int num_active = 0;
     double scale = 1.0;  // max(1, max |diag A|) before convexification: the unit of lambda
 
-    auto fail = [&](TerminationType t, std::string message) {
-      summary.termination = t;
-      summary.message = std::move(message);
-      return false;
-    };
     // The CMC, the cost, its gradient and the model at *x.
     auto linearize = [&]() {
-      if (FrameFailed(manifold.Linearize(*x, options.tolerances, &frame), &summary)) return false;
-      const EvalStatus s = model.Gradient(manifold, cost, *x, frame, &f, &grad);
-      ++summary.gradient_evaluations;
-      if (s != EvalStatus::kOk)
-        return fail(TerminationType::kEvaluationFailed,
-                    std::string("the cost at an iterate: ") + ToString(s));
-      d = manifold.ToTangent(frame, grad);
-      const QpInfo qp = manifold.ProjectOntoCone(&frame, Tangent(-d), &theta_cone);
-      if (qp.status != QpStatus::kSolved)
-        return fail(TerminationType::kQpFailed,
-                    std::string("cone projection: ") + ToString(qp.status));
-      summary.active_set.clear();
-      manifold.AppendActiveSet(frame, 0, &summary.active_set);
+      if (!LinearizeWithCost(
+              manifold, *x, options.tolerances,
+              [&](const typename M::Frame& fr, double* fx, Point* gx) {
+                return model.Gradient(manifold, cost, *x, fr, fx, gx);
+              },
+              &frame, &f, &grad, &d, &theta_cone, &summary))
+        return false;
       num_active = static_cast<int>(summary.active_set.size());
-      if (model.Hessian(manifold, cost, *x, grad, &frame, &A, &summary) != EvalStatus::kOk)
-        return fail(TerminationType::kEvaluationFailed, "the model Hessian could not be evaluated");
+      if (model.Hessian(manifold, cost, *x, grad, &frame, &A, &summary) != EvalStatus::kOk) {
+        summary.termination = TerminationType::kEvaluationFailed;
+        summary.message = "the model Hessian could not be evaluated";
+        return false;
+      }
       G.setZero(ng, n);
       gvals.setZero(ng);
       manifold.InequalityRows(frame, 0, 0, &G, &gvals);
@@ -186,11 +178,7 @@ class TrustRegionDriver {
       return true;
     };
     auto finish = [&](TerminationType t) {
-      summary.termination = t;
-      summary.final_cost = f;
-      summary.gradient_norm = theta_cone.norm();
-      summary.total_time_s = clock.seconds();
-      return summary;
+      return Finish(&summary, t, f, theta_cone.norm(), clock);
     };
 
     if (!linearize()) {
@@ -198,12 +186,7 @@ class TrustRegionDriver {
       return summary;
     }
     summary.initial_cost = f;
-    IterationSummary row;
-    row.cost = f;
-    row.gradient_norm = theta_cone.norm();
-    row.num_active = num_active;
-    row.max_violation = summary.max_violation;
-    row.time_s = clock.seconds();
+    IterationSummary row = StartRow(summary, f, theta_cone.norm(), clock);
     if (!InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
 
     double lambda = options.initial_damping * scale;
