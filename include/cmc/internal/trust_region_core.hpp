@@ -14,8 +14,9 @@
 // directions of negative curvature off the face). Raising lambda until A + lambda I is positive
 // definite would then shrink every step to a gradient step. Instead the model gets
 // sigma * sum_i u_i u_i^T over the unit rows u_i of the blocking constraints (positive cone
-// multiplier): zero on the face, a penalty on leaving it, with the smallest sigma in a
-// geometric sequence that makes the model positive definite.
+// multiplier): zero on the face, a penalty on leaving it, with ten times the smallest sigma in
+// a geometric sequence that makes the model positive definite (up to 11 dense Cholesky
+// factorizations per iterate, and only when A itself is indefinite).
 // Stationarity is tested on the cone-projected gradient |Proj_Omega(-B^T grad f)|.
 #pragma once
 
