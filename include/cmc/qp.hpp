@@ -243,36 +243,51 @@ QpInfo SolveLeastDistance(const GMat& G, const BVec& b, UVec* u, Mask* active,
 
 namespace internal {
 
-// delta = argmin |delta| s.t. A_W delta = r_W over the rows W flagged in `on` (r has one entry
-// per row of A). False, and delta untouched, when those rows are (nearly) dependent.
-template <class AMat, class RVec, class Mask, class DVec>
-bool MinNormOnRows(const AMat& A, const RVec& r, const Mask& on, DVec* delta) {
-  constexpr int N = AMat::ColsAtCompileTime;
-  constexpr int MaxM = AMat::MaxRowsAtCompileTime;
-  const int n = static_cast<int>(A.cols());
-  int k = 0;
-  for (int i = 0; i < on.size(); ++i) k += on[i] ? 1 : 0;
-  if (k > n) return false;
-  Vector<N> d = Vector<N>::Zero(n);
-  if (k > 0) {
-    MatrixMax<N, Dynamic, AMat::MaxColsAtCompileTime, MaxM> At(n, k);
-    BoundedVector<MaxM> rw(k);
+// The rows W of A flagged in `on`, factored once (a QR of A_W^T) for any number of min-norm
+// solves delta = argmin |delta| s.t. A_W delta = r_W. ok() is false when those rows are
+// (nearly) dependent or more than the columns.
+template <int N, int MaxM>
+class MinNormOnRows {
+ public:
+  template <class AMat, class Mask>
+  MinNormOnRows(const AMat& A, const Mask& on) : n_(static_cast<int>(A.cols())) {
+    for (int i = 0; i < on.size(); ++i) k_ += on[i] ? 1 : 0;
+    if (k_ > n_) return;
+    rows_.resize(k_);
+    MatrixMax<N, Dynamic, N, MaxM> At(n_, k_);
     for (int i = 0, j = 0; i < on.size(); ++i) {
       if (!on[i]) continue;
-      At.col(j) = A.row(i).transpose();
-      rw[j++] = r[i];
+      rows_[j] = i;
+      At.col(j++) = A.row(i).transpose();
     }
-    HouseholderQr<N, MaxM> qr;
-    qr.Compute(At);
-    for (int j = 0; j < k; ++j)
-      if (!(std::abs(qr.R(j, j)) > 1e-8 * At.col(j).norm())) return false;
-    const BoundedVector<MaxM> y = qr.SolveRt(rw, k);
-    for (int j = 0; j < k; ++j) d[j] = y[j];  // (head(k) = y trips -Warray-bounds at N = 1)
-    qr.ApplyQ(&d);
+    if (k_ > 0) qr_.Compute(At);
+    for (int j = 0; j < k_; ++j)
+      if (!(std::abs(qr_.R(j, j)) > 1e-8 * At.col(j).norm())) return;
+    ok_ = true;
   }
-  *delta = d;
-  return true;
-}
+
+  bool ok() const { return ok_; }
+
+  // r has one entry per row of A; only the flagged ones are used.
+  template <class RVec>
+  Vector<N> Solve(const RVec& r) const {
+    Vector<N> d = Vector<N>::Zero(n_);
+    if (k_ == 0) return d;
+    BoundedVector<MaxM> rw(k_);
+    for (int j = 0; j < k_; ++j) rw[j] = r[rows_[j]];
+    const BoundedVector<MaxM> y = qr_.SolveRt(rw, k_);
+    for (int j = 0; j < k_; ++j) d[j] = y[j];  // (head(k) = y trips -Warray-bounds at N = 1)
+    qr_.ApplyQ(&d);
+    return d;
+  }
+
+ private:
+  HouseholderQr<N, MaxM> qr_;
+  IndexList<MaxM> rows_;
+  int n_ = 0;
+  int k_ = 0;
+  bool ok_ = false;
+};
 
 }  // namespace internal
 
@@ -303,16 +318,18 @@ QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b,
   // The LDP dual recovers u = -r / r_p from an NNLS residual whose last entry r_p shrinks like
   // 1 / |bb|^2: with a large gradient u is then only accurate to ~1e-10 relative. On the
   // active rows W it found, u is the min-norm solution of G_W u = bb_W; solve that directly.
-  Vector<N> u_w;
-  if (internal::MinNormOnRows(Gt.transpose(), bb, *active, &u_w)) u = u_w;
+  const internal::MinNormOnRows<N, AMat::MaxRowsAtCompileTime> on_active(Gt.transpose(),
+                                                                         *active);
+  if (on_active.ok()) u = on_active.Solve(bb);
   *x = llt.SolveLt(Vector<N>(u - Linv_c));
   // x = L^-T (u - L^-1 c) cancels |u| ~ |c| down to |x|: put x back exactly on the active rows
-  // (a model change of |lambda| eps |c| could otherwise exceed a tiny model decrease).
-  Vector<N> delta;
-  const BoundedVector<AMat::MaxRowsAtCompileTime> r = A.lazyProduct(*x) - b;
-  if (internal::MinNormOnRows(A, r, *active, &delta) &&
-      delta.norm() <= 1e-8 * (1.0 + x->norm()))
-    *x -= delta;
+  // (a model change of |lambda| eps |c| could otherwise exceed a tiny model decrease). With
+  // A = G L^T, dx = L^-T du and G_W du = r_W give A_W dx = r_W: the same factorization serves.
+  if (on_active.ok()) {
+    const BoundedVector<AMat::MaxRowsAtCompileTime> r = A.lazyProduct(*x) - b;
+    const Vector<N> dx = llt.SolveLt(on_active.Solve(r));
+    if (dx.norm() <= 1e-8 * (1.0 + x->norm())) *x -= dx;
+  }
   return info;
 }
 

@@ -23,12 +23,12 @@ constexpr bool IsFixed(int n) { return n != Dynamic; }
 constexpr int SizeAdd(int a, int b) { return (a == Dynamic || b == Dynamic) ? Dynamic : a + b; }
 constexpr int SizeSub(int a, int b) { return (a == Dynamic || b == Dynamic) ? Dynamic : a - b; }
 constexpr int SizeMul(int a, int b) { return (a == Dynamic || b == Dynamic) ? Dynamic : a * b; }
-// Storage order Eigen accepts for a Rows x Cols matrix (row vectors must be row-major).
-// Storage order Eigen accepts: a matrix whose (maximum) shape is a row vector must be
-// row-major, one whose (maximum) shape is a column vector column-major.
+// A run-time dimension bounded by 0 gets a bound of 1 (see MatrixMax).
 constexpr int NonZeroBound(int size, int max_size) {
   return size == Dynamic && max_size == 0 ? 1 : max_size;
 }
+// Storage order Eigen accepts: a matrix whose (maximum) shape is a row vector must be
+// row-major, one whose (maximum) shape is a column vector column-major.
 constexpr int StorageFor(int max_rows, int max_cols) {
   return (max_rows == 1 && max_cols != 1) ? Eigen::RowMajor : Eigen::ColMajor;
 }
