@@ -97,6 +97,37 @@ TEST_CASE("NNLS solves a known problem and respects the iteration cap", "[qp]") 
   CHECK(cmc::Nnls(E2, bad, &u, &p2).status == cmc::QpStatus::kNumericalFailure);
 }
 
+TEST_CASE("NNLS meets its KKT conditions when columns are nearly parallel", "[qp]") {
+  // A pair of columns at an angle of eps: below 1e-3 the normal-equations path hands over to
+  // the QR path, so both paths and the hand-over are exercised here.
+  std::mt19937 rng(11);
+  std::normal_distribution<double> normal;
+  const double angles[] = {1e-1, 1e-2, 1e-4, 1e-7, 1e-10};
+  for (int trial = 0; trial < 250; ++trial) {
+    const int r = 3 + trial % 6;
+    const int m = 2 + trial % std::min(r - 1, 5);
+    Mat E(r, m);
+    for (int i = 0; i < E.size(); ++i) E.data()[i] = normal(rng);
+    const double eps = angles[trial % 5];
+    for (int i = 0; i < r; ++i) E(i, 1) = E(i, 0) + eps * normal(rng);
+    // f inside the thin cone of the pair half the time, so that both columns enter.
+    Vec f(r);
+    for (int i = 0; i < r; ++i) f[i] = 0.01 * normal(rng);
+    if (trial % 2 == 0) f += 2.0 * E.col(0) + 1.0 * E.col(1);
+    Vec u;
+    Flags passive;
+    REQUIRE(cmc::Nnls(E, f, &u, &passive).status == cmc::QpStatus::kSolved);
+    const Vec w = E.transpose() * (f - E * u);
+    const double scale = E.cwiseAbs().maxCoeff() * f.norm() * (1.0 + u.norm());
+    CHECK(u.minCoeff() >= 0.0);
+    CHECK(w.maxCoeff() <= 1e-10 * scale);  // no column can still improve
+    for (int j = 0; j < m; ++j) {
+      if (u[j] > 0.0) CHECK(std::abs(w[j]) <= 1e-9 * scale);  // stationary on the positive set
+      CHECK(passive[j] == (u[j] > 0.0));
+    }
+  }
+}
+
 TEST_CASE("least-distance program: feasible, infeasible, KKT", "[qp]") {
   // min |u| s.t. u0 + u1 >= 2 -> (1, 1).
   Mat G(1, 2);

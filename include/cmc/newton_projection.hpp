@@ -176,8 +176,18 @@ class NewtonProjection {
           curvature.Compute(cmc, s);
         H -= curvature.Weighted(nu, lambda);
       }
-      Matrix<M::kTangentSize, M::kTangentSize> W = Nb.transpose().lazyProduct(H.lazyProduct(Nb));
-      Vector<M::kTangentSize> c = Nb.transpose().lazyProduct(H.lazyProduct(d_p) - r);
+      // Nb is orthonormal, so with H = I the reduced Hessian is I and needs no product.
+      Matrix<M::kTangentSize, M::kTangentSize> W;
+      Vector<M::kTangentSize> c;
+      if (have_multipliers) {
+        const Matrix<N, M::kTangentSize> HNb = H.lazyProduct(Nb);
+        W.noalias() = Nb.transpose().lazyProduct(HNb);
+        c.noalias() = HNb.transpose().lazyProduct(d_p);  // Nb^T H d_p (H symmetric)
+        c.noalias() -= Nb.transpose().lazyProduct(r);
+      } else {
+        W.setIdentity(nt, nt);
+        c.noalias() = Nb.transpose().lazyProduct(d_p - r);
+      }
       internal::Cholesky<M::kTangentSize> chol;
       if (!chol.Compute(W)) {
         H.setIdentity();

@@ -8,11 +8,11 @@
 //   cmc::Vector<2> theta;
 //   half_sphere.ProjectOntoCone(&ts, -half_sphere.ToTangent(ts, grad_f), &theta);   // eq. 10
 //
-// How B is built: one Householder QR of [grad h, grad g_active] (N x (nh + na)); the basis is
-// Q's last N - nh columns under the first nh reflections only, which depend on grad h alone.
-// So B is an orthonormal basis of the null space of dh that does not change with the active set
-// (B = I without equalities), and the diagonal of R tells whether eq. 5 holds: column j is
-// dependent when its part orthogonal to the columns before it is below Tolerances::rank.
+// How B is built: a Householder QR of grad h (N x nh); B is Q's last N - nh columns, an
+// orthonormal basis of the null space of dh that does not depend on the active set (B = I
+// without equalities). The cone rows come out of the same reflections (K^T = last rows of
+// Q^T grad g_active), and eq. 5 is checked on the diagonals of R and of a QR of K^T: a gradient
+// is dependent when its part orthogonal to the ones before it is below Tolerances::rank.
 #pragma once
 
 #include <cmath>
@@ -128,16 +128,44 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
   ts->active = internal::Head(active, na);
   ts->cone_working_set = warm;
   const int nh = static_cast<int>(ts->h.size());
-  if (nh > x.size()) return ts->status = FrameStatus::kEqualityRankDeficient;
-  internal::ConstraintQrFor<M> qr;
-  qr.Compute(internal::StackGradients<M>(ts->J_h_x, ts->J_g_x, ts->active), tol.rank);
-  if (!qr.full_rank() && qr.first_dependent() < nh)
-    return ts->status = FrameStatus::kEqualityRankDeficient;
-  ts->status = qr.full_rank() ? FrameStatus::kOk : FrameStatus::kActiveRankDeficient;
-  qr.NullSpace(nh, &ts->basis);
-  ts->cone.resize(na, ts->basis.cols());
+  const int N = static_cast<int>(x.size());
+  if (nh > N) return ts->status = FrameStatus::kEqualityRankDeficient;
+  const int n = N - nh;
+  // 1. Q R = grad h. B is Q's last n columns; eq. 5 for the equalities is the diagonal of R.
+  internal::HouseholderQr<M::kAmbientSize, M::kNumEqualities> eq;
+  constexpr bool kHasEqualities = M::kNumEqualities != 0;
+  if constexpr (kHasEqualities) {
+    eq.Compute(ts->J_h_x.transpose());
+    for (int j = 0; j < nh; ++j)
+      if (!(std::abs(eq.R(j, j)) > tol.rank * ts->J_h_x.row(j).norm()))
+        return ts->status = FrameStatus::kEqualityRankDeficient;
+  }
+  ts->basis.setZero(N, n);
+  ts->basis.bottomRows(n).setIdentity();
+  if constexpr (kHasEqualities) eq.ApplyQToColumns(&ts->basis, nh);
+  // 2. The cone rows K_k = grad g_k^T B are the last n entries of Q^T grad g_k, since B^T is
+  // the last n rows of Q^T: nh reflections per row instead of an N x n product.
+  ts->cone.resize(na, n);
   if constexpr (M::kNumInequalities != 0) {
-    for (int k = 0; k < na; ++k) ts->cone.row(k) = ts->J_g_x.row(ts->active[k]).lazyProduct(ts->basis);
+    for (int k = 0; k < na; ++k) {
+      Vector<M::kAmbientSize> c = ts->J_g_x.row(ts->active[k]).transpose();
+      if constexpr (kHasEqualities) eq.ApplyQt(&c, nh);
+      for (int i = 0; i < n; ++i) ts->cone(k, i) = c[nh + i];
+    }
+  }
+  // 3. eq. 5 for the active rows: the part of grad g_k orthogonal to grad h and to the active
+  // rows before it is the k-th diagonal entry of a QR of K^T.
+  ts->status = FrameStatus::kOk;
+  if constexpr (M::kNumInequalities != 0) {
+    if (na > n) {
+      ts->status = FrameStatus::kActiveRankDeficient;
+    } else if (na > 0) {
+      internal::HouseholderQr<M::kTangentSize, M::kNumInequalities> act;
+      act.Compute(ts->cone.transpose());
+      for (int k = 0; k < na; ++k)
+        if (!(std::abs(act.R(k, k)) > tol.rank * ts->J_g_x.row(ts->active[k]).norm()))
+          ts->status = FrameStatus::kActiveRankDeficient;
+    }
   }
   return ts->status;
 }

@@ -77,7 +77,9 @@ class HouseholderQr {
       if (tau_[j] == 0.0) continue;
       const int below = rows() - j - 1;
       auto w = b->row(j).eval();  // w = tau v^T B with v = [1; stored tail]
-      if (below > 0) w.noalias() += qr_.col(j).tail(below).transpose() * b->bottomRows(below);
+      // lazyProduct: a plain product would dispatch to Eigen's blocked GEMV, slow at this size.
+      if (below > 0)
+        w.noalias() += qr_.col(j).tail(below).transpose().lazyProduct(b->bottomRows(below));
       w *= tau_[j];
       b->row(j) -= w;
       if (below > 0) b->bottomRows(below).noalias() -= qr_.col(j).tail(below) * w;
