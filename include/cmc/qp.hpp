@@ -407,10 +407,33 @@ template <class KMat, class DVec, class TVec, class Mask, class MuVec = BoundedV
 QpInfo ProjectOntoCone(const KMat& K, const DVec& d, TVec* theta, Mask* active,
                        MuVec* multipliers = nullptr) {
   constexpr int MaxRows = KMat::MaxRowsAtCompileTime;
+  const int m = static_cast<int>(K.rows());
+  // One row, the most common corner: the NNLS below in closed form (same threshold, same
+  // outputs), without building its factorization.
+  if (m == 1) {
+    QpInfo info;
+    active->setConstant(1, false);
+    *theta = d;
+    if (multipliers != nullptr) multipliers->setZero(1);
+    if (!K.allFinite() || !d.allFinite()) {
+      info.status = QpStatus::kNumericalFailure;
+      return info;
+    }
+    const double norm = K.row(0).norm();
+    if (!(norm > 0.0)) return info;
+    const double blocked = -K.row(0).dot(d) / norm;  // mu of the unit row
+    const double wtol = 1e-12 * std::max(K.row(0).cwiseAbs().maxCoeff() / norm, 1e-300) *
+                        std::max(d.norm(), 1e-300) * std::sqrt(static_cast<double>(d.size() + 1));
+    if (!(blocked > wtol)) return info;
+    info.iterations = 1;
+    (*active)[0] = true;
+    *theta += (blocked / norm) * K.row(0).transpose();
+    if (multipliers != nullptr) (*multipliers)[0] = blocked / norm;
+    return info;
+  }
   BoundedVector<MaxRows> mu;
   const Vector<DVec::RowsAtCompileTime> f = -d;
   // Unit-norm rows (the same cone) so that the NNLS tolerance treats every constraint alike.
-  const int m = static_cast<int>(K.rows());
   BoundedVector<MaxRows> scale(m);
   for (int i = 0; i < m; ++i) {
     const double norm = K.row(i).norm();
