@@ -29,6 +29,12 @@ if(NLopt_FOUND)
 endif()
 catch_discover_tests(cmc_tests)
 
+# The fixed-size kernels make no heap allocation (a plain program: it replaces malloc).
+add_executable(no_allocation_test no_allocation_test.cpp)
+target_link_libraries(no_allocation_test PRIVATE cmc::cmc)
+cmc_warnings(no_allocation_test)
+add_test(NAME no_allocation COMMAND no_allocation_test)
+
 # Misuse must fail to compile with a message that starts with "cmc:". Each case is a target
 # excluded from the default build; the test builds it and expects the message.
 set(CMC_COMPILE_FAIL_CASES

@@ -1,0 +1,165 @@
+// tests/no_allocation_test.cpp: the fixed-size kernels never touch the heap.
+//
+// This is what compile-time sizes buy (a 1 kHz control loop cannot afford malloc), and unlike a
+// timing ratio it does not move with the machine. The program replaces malloc, counts the calls
+// made while a kernel runs, and fails when a fixed-size kernel makes any. The Dynamic twins
+// must allocate: that shows the counter sees Eigen's allocations at all.
+//
+// A plain program (no Catch2): the malloc replacement is process-wide, and a small binary keeps
+// it away from the rest of the suite. Under AddressSanitizer, which owns malloc, it only says so.
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+#include <cmc/cmc.hpp>
+
+#include "test_problems.hpp"
+
+#if defined(__SANITIZE_ADDRESS__)
+#define CMC_COUNT_MALLOC 0
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define CMC_COUNT_MALLOC 0
+#endif
+#endif
+#ifndef CMC_COUNT_MALLOC
+#define CMC_COUNT_MALLOC 1
+#endif
+
+namespace {
+bool g_counting = false;
+long g_mallocs = 0;
+}  // namespace
+
+#if CMC_COUNT_MALLOC
+// glibc's own allocator under its internal name; free, calloc and realloc stay glibc's, which
+// is consistent because every block still comes from the same allocator. operator new calls
+// malloc, so C++ allocations are counted too.
+extern "C" void* __libc_malloc(std::size_t size);
+extern "C" void* malloc(std::size_t size) {
+  if (g_counting) ++g_mallocs;
+  return __libc_malloc(size);
+}
+#endif
+
+namespace {
+
+int g_failures = 0;
+
+// Runs f once untimed (so that buffers sized on first use exist), then counts a second run.
+template <class F>
+long MallocsOf(F&& f) {
+  f();
+  g_mallocs = 0;
+  g_counting = true;
+  f();
+  g_counting = false;
+  return g_mallocs;
+}
+
+void Expect(bool ok, const std::string& what) {
+  std::printf("%s %s\n", ok ? "ok  " : "FAIL", what.c_str());
+  if (!ok) ++g_failures;
+}
+
+// Linearize, cone projection, retraction and projection at x, along v, for one CMC.
+template <class M, class Cost>
+void CheckKernels(const std::string& name, const M& m, const Cost& cost,
+                  const typename M::Point& x, const typename M::Point& step, bool fixed) {
+  using Point = typename M::Point;
+  const cmc::Tolerances tol;
+  const cmc::NewtonProjection policy;
+  typename M::Frame frame{};
+  if (!cmc::IsUsable(m.Linearize(x, tol, &frame))) {
+    Expect(false, name + ": Linearize at the test point");
+    return;
+  }
+  Point grad;
+  double f = 0.0;
+  typename M::Tangent theta;
+  Point y = x;
+  const Point v = m.ToAmbient(frame, typename M::Tangent(m.ToTangent(frame, step)));
+  const Point outside = x + step;
+  const auto expect = [&](const char* kernel, long n) {
+    Expect(fixed ? n == 0 : n > 0, name + ": " + kernel + " made " + std::to_string(n) +
+                                       " mallocs" + (fixed ? " (want 0)" : " (want > 0)"));
+  };
+  expect("Linearize", MallocsOf([&] { m.Linearize(x, tol, &frame); }));
+  expect("cost gradient", MallocsOf([&] { cmc::EvaluateCostGradient(cost, x, &f, &grad); }));
+  expect("ProjectOntoCone", MallocsOf([&] {
+           m.ProjectOntoCone(&frame, typename M::Tangent(-m.ToTangent(frame, grad)), &theta);
+         }));
+  cmc::RetractionResult r;
+  expect("Retract", MallocsOf([&] { r = m.Retract(policy, frame, v, &y); }));
+  Expect(r.ok(), name + ": the retraction succeeded");
+  expect("Project", MallocsOf([&] { r = m.Project(policy, outside, &y); }));
+  Expect(r.ok(), name + ": the projection succeeded");
+}
+
+// The run-time-size cost twin of a fixed-size cost (as in bench/kernels_benchmark.cpp).
+template <class F>
+struct DynamicCost {
+  static constexpr int kInputSize = cmc::Dynamic;
+  static constexpr int kOutputSize = 1;
+  F cost;
+  int input_size() const { return F::kInputSize; }
+  template <class T>
+  bool operator()(const cmc::Vector<cmc::Dynamic, T>& x, cmc::Vector<1, T>& out) const {
+    if (x.size() != F::kInputSize) return false;
+    return cost(cmc::Vector<F::kInputSize, T>(x), out);
+  }
+};
+
+struct Pull12 {
+  static constexpr int kInputSize = 12;
+  static constexpr int kOutputSize = 1;
+  template <class T>
+  bool operator()(const cmc::Vector<12, T>& x, cmc::Vector<1, T>& out) const {
+    out[0] = 0.5 * x.squaredNorm() + x[3] - x[4];
+    return true;
+  }
+};
+
+struct ProductCost {
+  static constexpr int kInputSize = 15;
+  static constexpr int kOutputSize = 1;
+  template <class T>
+  bool operator()(const cmc::Vector<15, T>& x, cmc::Vector<1, T>& out) const {
+    out[0] = 0.5 * x.squaredNorm() - x[1];
+    return true;
+  }
+};
+
+}  // namespace
+
+int main() {
+#if !CMC_COUNT_MALLOC
+  std::printf("skipped: AddressSanitizer replaces malloc, so mallocs cannot be counted here\n");
+  return 0;
+#else
+  // Half-sphere on the equator (z >= 0 active), stepping down through it.
+  const cmc::Vector<3> hx(1.0, 0.0, 0.0), hstep(0.0, 0.3, -0.5);
+  CheckKernels("half_sphere/fixed", cmc_test::MakeHalfSphere(), cmc_test::PotentialEnergy{}, hx,
+               hstep, true);
+  CheckKernels("half_sphere/dynamic", cmc_test::MakeHalfSphereDynamic(),
+               DynamicCost<cmc_test::PotentialEnergy>{}, cmc::Vector<cmc::Dynamic>(hx),
+               cmc::Vector<cmc::Dynamic>(hstep), false);
+  // Big12 at its corner with all four inequalities active.
+  cmc::Vector<12> bx, bstep;
+  bx << 0.0, -0.5, 0.5, -1.0, 2.0, 0.0, -2.0, 0.0, 1.0, 1.0, 0.5, 0.5;
+  bstep << 0.25, 0.5, 0.0, -1.0, 0.5, 0.5, -1.0, 0.5, 0.5, 0.5, 0.75, 0.75;
+  bstep *= 0.2;
+  CheckKernels("big12/fixed", cmc_test::MakeBig12(), Pull12{}, bx, bstep, true);
+  CheckKernels("big12/dynamic", cmc_test::MakeBig12Dynamic(), DynamicCost<Pull12>{},
+               cmc::Vector<cmc::Dynamic>(bx), cmc::Vector<cmc::Dynamic>(bstep), false);
+  // A compile-time product of the two.
+  const cmc::Product product{cmc_test::MakeHalfSphere(), cmc_test::MakeBig12()};
+  using Product = std::decay_t<decltype(product)>;
+  typename Product::Point px, pstep;
+  px << hx, bx;
+  pstep << hstep, bstep;
+  CheckKernels("half_sphere x big12/fixed", product, ProductCost{}, px, pstep, true);
+  std::printf("%d failure(s)\n", g_failures);
+  return g_failures == 0 ? 0 : 1;
+#endif
+}
