@@ -1,6 +1,7 @@
 // cmc/internal/constraint_qr.hpp: one Householder QR of stacked constraint gradients
-// A = [grad c_1, ..., grad c_k] (N x k), reused for the tangent basis, min-norm corrections and
-// multiplier estimates, so that each CMC type instantiates a single QR.
+// A = [grad c_1, ..., grad c_k] (N x k), reused by the retraction policies and the multiplier
+// estimates for null-space bases, min-norm corrections and least squares, so that each CMC
+// type instantiates a single QR of that shape.
 #pragma once
 
 #include <cmath>
