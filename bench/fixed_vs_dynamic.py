@@ -11,6 +11,7 @@ BM_tangent_space/half_sphere/dynamic), the two times and the ratio dynamic / fix
 
 Every argument that this script does not know (anything starting with --benchmark_, or
 everything after `--`) goes to the benchmark binary. With repetitions the median is used.
+With --runs K the binary runs K times and each benchmark keeps its fastest run.
 
 Exit status: 0 on success, 1 when some ratio is below --min-ratio, 2 when the benchmark could
 not be run, a benchmark reported an error, or a fixed/dynamic pair is incomplete.
@@ -38,6 +39,10 @@ def parse_args(argv):
                         help="which time to compare (default: cpu)")
     parser.add_argument("--aggregate", choices=("median", "mean", "min"), default="median",
                         help="statistic over repetitions (default: median)")
+    parser.add_argument("--runs", type=int, default=1,
+                        help="run the binary this many times and keep each benchmark's "
+                             "fastest run (default: 1); steadier on a shared machine, where "
+                             "malloc-bound Dynamic twins swing between runs")
     args, passthrough = parser.parse_known_args(argv)
     passthrough = [a for a in passthrough if a != "--"]
     return args, passthrough
@@ -155,8 +160,25 @@ def fmt_ns(ns):
 
 def main(argv):
     args, extra = parse_args(argv)
-    report = run_benchmark(args.benchmark, extra)
-    table, keys = collect(report, args.time + "_time", args.aggregate)
+    if args.runs < 1:
+        sys.exit("fixed_vs_dynamic: --runs must be at least 1")
+    table, keys = None, None
+    for _ in range(args.runs):
+        report = run_benchmark(args.benchmark, extra)
+        t, k = collect(report, args.time + "_time", args.aggregate)
+        if table is None:
+            table, keys = t, k
+            continue
+        for key, pair in t.items():
+            for variant, v in pair.items():
+                old = table.setdefault(key, {}).get(variant)
+                if key not in keys:
+                    keys.append(key)
+                faster = old is None or (v["ns"] is not None and
+                                         (old["ns"] is None or v["ns"] < old["ns"]))
+                best = dict(v if faster else old)
+                best["error"] = (old or {}).get("error") or v["error"]  # any run's error counts
+                table[key][variant] = best
     if not keys:
         print("fixed_vs_dynamic: no fixed/dynamic benchmark pairs in the output", file=sys.stderr)
         return 2
@@ -197,8 +219,9 @@ def main(argv):
     for r in rows:
         print(line % tuple(x for pair in zip(widths, r) for x in pair))
     ctx = report.get("context", {})
-    print("(%s time, %s over repetitions; %s CPUs @ %s MHz, load %s)"
-          % (args.time, args.aggregate, ctx.get("num_cpus", "?"), ctx.get("mhz_per_cpu", "?"),
+    runs = "" if args.runs == 1 else ", fastest of %d runs" % args.runs
+    print("(%s time, %s over repetitions%s; %s CPUs @ %s MHz, load %s)"
+          % (args.time, args.aggregate, runs, ctx.get("num_cpus", "?"), ctx.get("mhz_per_cpu", "?"),
              ", ".join("%.2f" % x for x in ctx.get("load_avg", [])) or "?"))
     for n in notes:
         print("note: " + n)
