@@ -2,6 +2,8 @@
 // and on the 12-dimensional CMC of tests/test_problems.hpp, in a fixed-size and a Dynamic-size
 // (cmc::AsDynamic) variant whose benchmark names differ only in the word fixed / dynamic:
 //
+//   BM_jacobians/<problem>/<fixed|dynamic>       the AD constraint Jacobians alone at that
+//                                                corner (the first part of Linearize)
 //   BM_tangent_space/<problem>/<fixed|dynamic>   Linearize at a corner (AD Jacobians, active
 //                                                set, orthonormal basis, cone)
 //   BM_cone_projection/<problem>/<...>           ProjectOntoCone of -B^T grad f at that corner,
@@ -26,22 +28,6 @@
 namespace {
 
 using cmc::Vector;
-
-// The run-time-size twin of a fixed-size scalar cost: kInputSize = Dynamic, kOutputSize = 1
-// (cmc::AsDynamic makes the output size Dynamic too, which a cost may not be).
-template <class F>
-struct DynamicCost {
-  static constexpr int kInputSize = cmc::Dynamic;
-  static constexpr int kOutputSize = 1;
-  F cost;
-  int input_size() const { return F::kInputSize; }
-  template <class T>
-  bool operator()(const Vector<cmc::Dynamic, T>& x, Vector<1, T>& f) const {
-    if (x.size() != F::kInputSize) return false;
-    const Vector<F::kInputSize, T> xf = x;
-    return cost(xf, f);
-  }
-};
 
 // ---- the half-sphere: |x| = 1, z >= 0 ----
 struct HalfSphere {
@@ -111,7 +97,7 @@ struct Variant {
   }
   static auto MakeCost() {
     if constexpr (kDynamic) {
-      return DynamicCost<typename P::Cost>{};
+      return cmc_test::DynamicCost<typename P::Cost>{};
     } else {
       return typename P::Cost{};
     }
@@ -136,6 +122,29 @@ bool CornerFrame(benchmark::State& state, const typename V::M& m, typename V::Fr
     return false;
   }
   return true;
+}
+
+// ---- 0. the AD constraint Jacobians that Linearize starts with ----
+template <class P, bool kDynamic>
+void BM_Jacobians(benchmark::State& state) {
+  using V = Variant<P, kDynamic>;
+  const auto m = V::Make();
+  using M = typename V::M;
+  const typename V::Point x = V::ToPoint(P::Corner());
+  typename M::EqualityValues h;
+  typename M::InequalityValues g;
+  typename M::EqualityJacobian J_h_x;
+  typename M::InequalityJacobian J_g_x;
+  cmc::EvalStatus status = cmc::EvalStatus::kOk;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(x);
+    status = m.EvaluateJacobians(x, &h, &g, &J_h_x, &J_g_x);
+    benchmark::DoNotOptimize(status);
+    benchmark::DoNotOptimize(J_h_x.data());
+    benchmark::DoNotOptimize(J_g_x.data());
+    benchmark::ClobberMemory();
+  }
+  if (status != cmc::EvalStatus::kOk) state.SkipWithError("Jacobians failed");
 }
 
 // ---- 1. tangent space: Linearize ----
@@ -270,6 +279,7 @@ void BM_GradientDescent(benchmark::State& state) {
   BENCHMARK_TEMPLATE(Fn, Big12, false)->Name("BM_" kernel "/big12/fixed");                \
   BENCHMARK_TEMPLATE(Fn, Big12, true)->Name("BM_" kernel "/big12/dynamic")
 
+CMC_KERNEL_BENCHMARKS(BM_Jacobians, "jacobians");
 CMC_KERNEL_BENCHMARKS(BM_TangentSpace, "tangent_space");
 CMC_KERNEL_BENCHMARKS(BM_ConeProjection, "cone_projection");
 CMC_KERNEL_BENCHMARKS(BM_Retraction, "retraction");

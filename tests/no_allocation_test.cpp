@@ -96,20 +96,6 @@ void CheckKernels(const std::string& name, const M& m, const Cost& cost,
   Expect(r.ok(), name + ": the projection succeeded");
 }
 
-// The run-time-size cost twin of a fixed-size cost (as in bench/kernels_benchmark.cpp).
-template <class F>
-struct DynamicCost {
-  static constexpr int kInputSize = cmc::Dynamic;
-  static constexpr int kOutputSize = 1;
-  F cost;
-  int input_size() const { return F::kInputSize; }
-  template <class T>
-  bool operator()(const cmc::Vector<cmc::Dynamic, T>& x, cmc::Vector<1, T>& out) const {
-    if (x.size() != F::kInputSize) return false;
-    return cost(cmc::Vector<F::kInputSize, T>(x), out);
-  }
-};
-
 struct Pull12 {
   static constexpr int kInputSize = 12;
   static constexpr int kOutputSize = 1;
@@ -142,7 +128,7 @@ int main() {
   CheckKernels("half_sphere/fixed", cmc_test::MakeHalfSphere(), cmc_test::PotentialEnergy{}, hx,
                hstep, true);
   CheckKernels("half_sphere/dynamic", cmc_test::MakeHalfSphereDynamic(),
-               DynamicCost<cmc_test::PotentialEnergy>{}, cmc::Vector<cmc::Dynamic>(hx),
+               cmc_test::DynamicCost<cmc_test::PotentialEnergy>{}, cmc::Vector<cmc::Dynamic>(hx),
                cmc::Vector<cmc::Dynamic>(hstep), false);
   // Big12 at its corner with all four inequalities active.
   cmc::Vector<12> bx, bstep;
@@ -150,7 +136,7 @@ int main() {
   bstep << 0.25, 0.5, 0.0, -1.0, 0.5, 0.5, -1.0, 0.5, 0.5, 0.5, 0.75, 0.75;
   bstep *= 0.2;
   CheckKernels("big12/fixed", cmc_test::MakeBig12(), Pull12{}, bx, bstep, true);
-  CheckKernels("big12/dynamic", cmc_test::MakeBig12Dynamic(), DynamicCost<Pull12>{},
+  CheckKernels("big12/dynamic", cmc_test::MakeBig12Dynamic(), cmc_test::DynamicCost<Pull12>{},
                cmc::Vector<cmc::Dynamic>(bx), cmc::Vector<cmc::Dynamic>(bstep), false);
   // A compile-time product of the two.
   const cmc::Product product{cmc_test::MakeHalfSphere(), cmc_test::MakeBig12()};

@@ -125,6 +125,22 @@ inline auto MakeHalfSphereDynamic() {
                   cmc::Inequalities{cmc::AsDynamic(CoordinateNonNegative<2>{})}};
 }
 
+// The run-time-size twin of a fixed-size scalar cost: kInputSize = Dynamic, kOutputSize = 1
+// (cmc::AsDynamic makes the output size Dynamic too, which a cost may not be).
+template <class F>
+struct DynamicCost {
+  static constexpr int kInputSize = cmc::Dynamic;
+  static constexpr int kOutputSize = 1;
+  F cost;
+  int input_size() const { return F::kInputSize; }
+  template <class T>
+  bool operator()(const Vector<cmc::Dynamic, T>& x, Vector<1, T>& f) const {
+    if (x.size() != F::kInputSize) return false;
+    const Vector<F::kInputSize, T> xf = x;
+    return cost(xf, f);
+  }
+};
+
 // Potential energy of the half-sphere example: gravity * z + stiffness / 2 |x - target|^2.
 struct PotentialEnergy {
   static constexpr int kInputSize = 3;

@@ -274,9 +274,10 @@ bool NnlsActiveSet(Factor& fac, const EMat& E, const FVec& f, double wtol, int m
     if (a == AddResult::kIllConditioned) return false;
     if (a == AddResult::kDependent) (*passive)[j] = false;
   }
-  for (int guard = 0; guard <= m; ++guard) {
+  // Each pass drops at least one column or ends with z solved on the final passive set.
+  for (bool dropped = true; dropped;) {
     fac.Solve(&z);
-    bool dropped = false;
+    dropped = false;
     for (int j = 0; j < m; ++j) {
       if ((*passive)[j] && !(z[j] > 0.0)) {
         drop(j);
@@ -284,9 +285,7 @@ bool NnlsActiveSet(Factor& fac, const EMat& E, const FVec& f, double wtol, int m
       }
     }
     if (!consistent) return false;
-    if (!dropped) break;
   }
-  fac.Solve(&z);
   for (int j = 0; j < m; ++j) (*u)[j] = (*passive)[j] ? std::max(z[j], 0.0) : 0.0;
 
   Vec w(m);
@@ -385,6 +384,19 @@ QpInfo Nnls(const EMat& E, const FVec& f, UVec* u, Mask* passive, int max_iterat
   }
   const double scale = std::max(E.cwiseAbs().maxCoeff(), 1e-300) * std::max(f.norm(), 1e-300);
   const double wtol = tolerance * scale * std::sqrt(static_cast<double>(E.rows() + 1));
+  // One column (one active constraint: the most common corner) in closed form, with the same
+  // threshold, result and iteration count as the loop below.
+  if (m == 1) {
+    const double ef = E.col(0).dot(f);  // w at u = 0
+    const double ee = E.col(0).squaredNorm();
+    const bool warm = (*passive)[0];
+    (*passive)[0] = ee > 0.0 && (warm ? ef > 0.0 : ef > wtol);
+    if ((*passive)[0]) {
+      (*u)[0] = ef / ee;
+      info.iterations = warm ? 0 : 1;
+    }
+    return info;
+  }
   // The Gram path pays m^2 rows once; worth it while m is at most the row count.
   if (m <= E.rows()) {
     const Mask warm = *passive;
@@ -408,29 +420,6 @@ QpInfo ProjectOntoCone(const KMat& K, const DVec& d, TVec* theta, Mask* active,
                        MuVec* multipliers = nullptr) {
   constexpr int MaxRows = KMat::MaxRowsAtCompileTime;
   const int m = static_cast<int>(K.rows());
-  // One row, the most common corner: the NNLS below in closed form (same threshold, same
-  // outputs), without building its factorization.
-  if (m == 1) {
-    QpInfo info;
-    active->setConstant(1, false);
-    *theta = d;
-    if (multipliers != nullptr) multipliers->setZero(1);
-    if (!K.allFinite() || !d.allFinite()) {
-      info.status = QpStatus::kNumericalFailure;
-      return info;
-    }
-    const double norm = K.row(0).norm();
-    if (!(norm > 0.0)) return info;
-    const double blocked = -K.row(0).dot(d) / norm;  // mu of the unit row
-    const double wtol = 1e-12 * std::max(K.row(0).cwiseAbs().maxCoeff() / norm, 1e-300) *
-                        std::max(d.norm(), 1e-300) * std::sqrt(static_cast<double>(d.size() + 1));
-    if (!(blocked > wtol)) return info;
-    info.iterations = 1;
-    (*active)[0] = true;
-    *theta += (blocked / norm) * K.row(0).transpose();
-    if (multipliers != nullptr) (*multipliers)[0] = blocked / norm;
-    return info;
-  }
   BoundedVector<MaxRows> mu;
   const Vector<DVec::RowsAtCompileTime> f = -d;
   // Unit-norm rows (the same cone) so that the NNLS tolerance treats every constraint alike.
