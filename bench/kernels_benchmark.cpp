@@ -44,27 +44,11 @@ struct HalfSphere {
 };
 
 // ---- Big12: 12 variables, 3 equalities, 4 inequalities (tangent dimension 9) ----
-// f = 0.5 |x - t|^2 with t far outside the set, so that the inequalities become active.
-struct Big12Pull {
-  static constexpr int kInputSize = 12;
-  static constexpr int kOutputSize = 1;
-  static Vector<12> Target() {
-    Vector<12> t;
-    t << 0.5, 0.5, 0.5, -3.0, 3.0, 1.0, -4.0, 1.0, 2.0, 2.0, 2.0, 2.0;
-    return t;
-  }
-  template <class T>
-  bool operator()(const Vector<12, T>& x, Vector<1, T>& f) const {
-    f[0] = 0.5 * (x - Target().cast<T>()).squaredNorm();
-    return true;
-  }
-};
-
 struct Big12 {
   static constexpr int N = 12;
   static auto MakeFixed() { return cmc_test::MakeBig12(); }
   static auto MakeDynamic() { return cmc_test::MakeBig12Dynamic(); }
-  using Cost = Big12Pull;
+  using Cost = cmc_test::Big12Pull;
   // Exactly feasible, all four inequalities active: x3 = -1, x4^2 + x5^2 = 4, x6 = 0.2 x7^2 - 2,
   // x8 + ... + x11 = 3 (and |x|^2 = 12, sum = 2, x0 x1 + x2 = 0.5).
   static Vector<N> Corner() {
@@ -73,15 +57,8 @@ struct Big12 {
     return x;
   }
   // Toward the target: projected onto the tangent space it leaves through the boundaries.
-  static Vector<N> RetractionDirection() { return Big12Pull::Target() - Corner(); }
-  // Feasible with every inequality inactive (g = 2, 2, 2.8, 3 - 4c): x0 = 0 makes h2 = 0 for
-  // any x1; c solves 20 c^2 + 12 c - 4.5 = 0 so that |x|^2 = 12.
-  static Vector<N> Start() {
-    const double c = (-12.0 + std::sqrt(504.0)) / 40.0;
-    Vector<N> x;
-    x << 0.0, -1.5 - 4.0 * c, 0.5, 1.0, 1.0, -1.0, 1.0, 1.0, c, c, c, c;
-    return x;
-  }
+  static Vector<N> RetractionDirection() { return cmc_test::Big12Pull::Target() - Corner(); }
+  static Vector<N> Start() { return cmc_test::Big12InteriorStart(); }
   static constexpr int kExpectedActive = 4;
 };
 

@@ -3,6 +3,7 @@
 // stationarity, and every bad-input status.
 #include <cmath>
 #include <random>
+#include <type_traits>
 #include <vector>
 
 #include <catch2/catch.hpp>
@@ -92,6 +93,62 @@ TEST_CASE("product: two half-spheres pulled toward each other's targets", "[gd][
   CHECK(s.converged());
   CHECK(p.MaxViolation(x) <= 1e-10);
   CHECK(s.gradient_norm <= 1e-8);
+}
+
+// 0.5 |x_i - (0, -2, -1)|^2 summed over K half-spheres: every factor's minimizer is on its
+// equator (0, -1, 0), so all K inequalities end active.
+struct PullEveryFactorDown {
+  static constexpr int kInputSize = cmc::Dynamic;
+  static constexpr int kOutputSize = 1;
+  int factors = 0;
+  int input_size() const { return 3 * factors; }
+  template <class T>
+  bool operator()(const Vector<cmc::Dynamic, T>& x, Vector<1, T>& f) const {
+    f[0] = T(0.0);
+    for (int i = 0; i < factors; ++i) {
+      const Vector<3, T> d = x.template segment<3>(3 * i) - Vector<3>(0.0, -2.0, -1.0).cast<T>();
+      f[0] += 0.5 * d.squaredNorm();
+    }
+    return true;
+  }
+};
+
+TEST_CASE("SmallVector keeps order and contents across the move to the heap", "[summary]") {
+  cmc::SmallVector<int, 4> v;
+  CHECK(v.empty());
+  for (int i = 0; i < 70; ++i) {
+    v.push_back(3 * i);
+    CHECK(v.is_inline() == (i < 4));
+  }
+  REQUIRE(v.size() == 70u);
+  int k = 0;
+  for (int e : v) CHECK(e == 3 * k++);
+  CHECK(k == 70);
+  const cmc::SmallVector<int, 4> copy = v;
+  CHECK(copy == v);
+  v[69] = -1;
+  CHECK(copy != v);
+  v.clear();
+  CHECK(v.empty());
+  v.push_back(7);
+  CHECK((v.is_inline() && v.size() == 1u && v[0] == 7));
+  CHECK(v == cmc::SmallVector<int, 4>{7});
+}
+
+TEST_CASE("a Summary reports an active set longer than it keeps inline", "[gd][product]") {
+  constexpr int K = 40;  // > the 32 a Summary holds without the heap
+  const cmc::Power<std::decay_t<decltype(cmc_test::MakeHalfSphere())>, cmc::Dynamic> power{
+      cmc_test::MakeHalfSphere(), K};
+  Vector<cmc::Dynamic> x(3 * K);
+  for (int i = 0; i < K; ++i) x.segment<3>(3 * i) = Vector<3>(0.6, 0.0, 0.8);
+  const cmc::Summary s = cmc::GradientDescent<>{}.Solve(power, PullEveryFactorDown{K}, &x);
+  INFO(s.FullReport());
+  REQUIRE(s.converged());
+  REQUIRE(s.active_set.size() == static_cast<std::size_t>(K));
+  for (int i = 0; i < K; ++i) {
+    CHECK(s.active_set[static_cast<std::size_t>(i)] == i);  // global index of factor i's z >= 0
+    CHECK((x.segment<3>(3 * i) - Vector<3>(0.0, -1.0, 0.0)).norm() < 1e-6);
+  }
 }
 
 TEST_CASE("bad input: infeasible start is projected; empty sets and NaN are statuses",

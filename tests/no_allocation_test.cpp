@@ -1,4 +1,5 @@
-// tests/no_allocation_test.cpp: the fixed-size kernels never touch the heap.
+// tests/no_allocation_test.cpp: the fixed-size kernels, and whole solves by the three drivers,
+// never touch the heap.
 //
 // This is what compile-time sizes buy (a 1 kHz control loop cannot afford malloc), and unlike a
 // timing ratio it does not move with the machine. The program replaces malloc, counts the calls
@@ -96,6 +97,45 @@ void CheckKernels(const std::string& name, const M& m, const Cost& cost,
   Expect(r.ok(), name + ": the projection succeeded");
 }
 
+// A whole solve from x0 by each driver. It must converge (a solve that fails may allocate to
+// describe the failure in Summary::message) and, with fixed sizes, make no allocation.
+template <class M, class Cost, class Residual>
+void CheckSolves(const std::string& name, const M& m, const Cost& cost, const Residual& residual,
+                 const typename M::Point& x0, bool fixed) {
+  typename M::Point x = x0;
+  cmc::Summary s;
+  const auto expect = [&](const char* driver, long n) {
+    Expect(s.converged(), name + ": " + driver + " converged (" + s.BriefReport() + ")");
+    Expect(fixed ? n == 0 : n > 0, name + ": " + driver + " solve made " + std::to_string(n) +
+                                       " mallocs" + (fixed ? " (want 0)" : " (want > 0)"));
+  };
+  expect("GradientDescent", MallocsOf([&] {
+           x = x0;
+           s = cmc::GradientDescent<>{}.Solve(m, cost, &x);
+         }));
+  expect("TrustRegionNewton", MallocsOf([&] {
+           x = x0;
+           s = cmc::TrustRegionNewton<>{}.Solve(m, cost, &x);
+         }));
+  expect("LevenbergMarquardt", MallocsOf([&] {
+           x = x0;
+           s = cmc::LevenbergMarquardt<>{}.Solve(m, cmc::SumOfSquares{residual}, &x);
+         }));
+}
+
+// r = x - t: the residual form of a pull toward t (f = 0.5 |x - t|^2).
+template <int N>
+struct PullResidual {
+  static constexpr int kInputSize = N;
+  static constexpr int kOutputSize = N;
+  cmc::Vector<N> target;
+  template <class T>
+  bool operator()(const cmc::Vector<N, T>& x, cmc::Vector<N, T>& r) const {
+    r = x - target.template cast<T>();
+    return true;
+  }
+};
+
 struct Pull12 {
   static constexpr int kInputSize = 12;
   static constexpr int kOutputSize = 1;
@@ -145,6 +185,33 @@ int main() {
   px << hx, bx;
   pstep << hstep, bstep;
   CheckKernels("half_sphere x big12/fixed", product, ProductCost{}, px, pstep, true);
+
+  // Whole solves: from the half-sphere's upper half toward an equator optimum, and from Big12's
+  // interior to the corner where all four inequalities are active.
+  const cmc_test::PotentialEnergy energy;  // 0.5 |x - (0, -2, -1)|^2
+  const PullResidual<3> spring{energy.target};
+  const cmc::Vector<3> hx0(0.6, 0.0, 0.8);
+  CheckSolves("half_sphere/fixed", cmc_test::MakeHalfSphere(), energy, spring, hx0, true);
+  const cmc::Vector<12> bx0 = cmc_test::Big12InteriorStart();
+  const PullResidual<12> pull{cmc_test::Big12Pull::Target()};
+  CheckSolves("big12/fixed", cmc_test::MakeBig12(), cmc_test::Big12Pull{}, pull, bx0, true);
+  typename Product::Point px0;
+  px0 << hx0, bx0;
+  const PullResidual<15> pull15{cmc::Vector<15>::Unit(1)};  // ProductCost = 0.5 |r|^2 - 0.5
+  CheckSolves("half_sphere x big12/fixed", product, ProductCost{}, pull15, px0, true);
+  {
+    // The Dynamic twin allocates (the counter sees a solve's allocations).
+    const auto m = cmc_test::MakeHalfSphereDynamic();
+    cmc::Vector<cmc::Dynamic> x;
+    cmc::Summary s;
+    const long n = MallocsOf([&] {
+      x = cmc::Vector<cmc::Dynamic>(hx0);
+      s = cmc::GradientDescent<>{}.Solve(m, cmc_test::DynamicCost<cmc_test::PotentialEnergy>{},
+                                         &x);
+    });
+    Expect(s.converged() && n > 0, "half_sphere/dynamic: GradientDescent solve made " +
+                                       std::to_string(n) + " mallocs (want > 0)");
+  }
   std::printf("%d failure(s)\n", g_failures);
   return g_failures == 0 ? 0 : 1;
 #endif

@@ -115,6 +115,30 @@ struct Big12Inequalities {
 inline auto MakeBig12() {
   return cmc::Cmc{cmc::Equalities{Big12Equalities{}}, cmc::Inequalities{Big12Inequalities{}}};
 }
+// A cost on Big12: f = 0.5 |x - t|^2 with t far outside the set, so that the inequalities
+// become active at its minimizer (the benchmarks and the allocation test use it).
+struct Big12Pull {
+  static constexpr int kInputSize = 12;
+  static constexpr int kOutputSize = 1;
+  static Vector<12> Target() {
+    Vector<12> t;
+    t << 0.5, 0.5, 0.5, -3.0, 3.0, 1.0, -4.0, 1.0, 2.0, 2.0, 2.0, 2.0;
+    return t;
+  }
+  template <class T>
+  bool operator()(const Vector<12, T>& x, Vector<1, T>& f) const {
+    f[0] = 0.5 * (x - Target().cast<T>()).squaredNorm();
+    return true;
+  }
+};
+// Feasible with every inequality inactive (g = 2, 2, 2.8, 3 - 4c): x0 = 0 makes h2 = 0 for
+// any x1; c solves 20 c^2 + 12 c - 4.5 = 0 so that |x|^2 = 12.
+inline Vector<12> Big12InteriorStart() {
+  const double c = (-12.0 + std::sqrt(504.0)) / 40.0;
+  Vector<12> x;
+  x << 0.0, -1.5 - 4.0 * c, 0.5, 1.0, 1.0, -1.0, 1.0, 1.0, c, c, c, c;
+  return x;
+}
 // The same CMC with run-time sizes (the Dynamic twin).
 inline auto MakeBig12Dynamic() {
   return cmc::Cmc{cmc::Equalities{cmc::AsDynamic(Big12Equalities{})},

@@ -46,6 +46,7 @@
 #include "cmc/progress.hpp"
 #include "cmc/qp.hpp"
 #include "cmc/retraction.hpp"
+#include "cmc/small_vector.hpp"
 #include "cmc/solver_summary.hpp"
 #include "cmc/tangent_space.hpp"
 #include "cmc/tolerances.hpp"

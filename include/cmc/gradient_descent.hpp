@@ -166,10 +166,7 @@ class GradientDescent {
       if (!accepted) {
         // The required decrease fell below the round-off of f before a step passed: x is
         // stationary to machine precision, not a failure.
-        if (at_round_off) {
-          summary.message = "sufficient decrease below the round-off level of f";
-          return finish(TerminationType::kFunctionTolerance);
-        }
+        if (at_round_off) return finish(TerminationType::kFunctionTolerance);
         return finish(TerminationType::kLineSearchFailed);
       }
 

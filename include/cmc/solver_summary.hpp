@@ -9,14 +9,17 @@
 
 #include <cstdio>
 #include <string>
-#include <vector>
+
+#include "cmc/small_vector.hpp"
 
 namespace cmc {
 
 enum class TerminationType {
   kConvergence,        // stationarity: |Proj_Omega(-B^T grad f)| <= gradient_tolerance (eq. 10)
   kFunctionTolerance,  // an accepted step changed f by <= function_tolerance * max(1, |f|), or
-                       // (trust-region drivers) moved x by <= step_tolerance * (1 + |x|)
+                       // (trust-region drivers) moved x by <= step_tolerance * (1 + |x|), or,
+                       // near stationarity, the decrease a step needs (GD: its Armijo term;
+                       // trust region: the model's prediction) is at the round-off level of f
   kMaxIterations,      // the iteration cap was reached (GD: accepted steps; trust-region
                        // drivers: accepted and rejected steps together)
   kLineSearchFailed,   // no step gave sufficient decrease with a successful retraction
@@ -61,13 +64,15 @@ struct IterationSummary {
 
 struct Summary {
   TerminationType termination = TerminationType::kInvalidInput;
-  std::string message;
-  std::string solver;                 // the driver's name
+  std::string message;                // what went wrong (failures only; empty otherwise)
+  const char* solver = "";            // the driver's name (a string literal)
   int iterations = 0;                 // accepted steps
   double initial_cost = 0.0;          // at the feasible start
   double final_cost = 0.0;
   double gradient_norm = 0.0;         // stationarity measure at the final point
-  std::vector<int> active_set;        // active inequalities at the final point (global index)
+  // Active inequalities at the final point (global indices). Up to 32 are kept inside the
+  // Summary, so that a solve on fixed-size CMCs makes no heap allocation.
+  SmallVector<int, 32> active_set;
   int tangent_dimension = 0;
   double start_violation = 0.0;       // of x0 as given
   bool start_projected = false;       // x0 was projected onto M first
@@ -96,7 +101,7 @@ struct Summary {
     std::snprintf(buf, sizeof buf,
                   "%s: %s, %d iterations, cost %.9g -> %.9g, |grad| %.3g, %zu active, max "
                   "violation %.2g, %.3g s",
-                  solver.c_str(), ToString(termination), iterations, initial_cost, final_cost,
+                  solver, ToString(termination), iterations, initial_cost, final_cost,
                   gradient_norm, active_set.size(), max_violation, total_time_s);
     return buf;
   }
@@ -111,7 +116,7 @@ struct Summary {
       out += buf;
       out += '\n';
     };
-    line("solver", "%s", solver.c_str());
+    line("solver", "%s", solver);
     line("termination", "%s", ToString(termination));
     if (!message.empty()) line("message", "%s", message.c_str());
     line("tangent dimension", "%d", tangent_dimension);

@@ -5,7 +5,7 @@
 
 #include <chrono>
 #include <string>
-#include <vector>
+#include <utility>
 
 #include "cmc/cost.hpp"
 #include "cmc/qp.hpp"
@@ -127,14 +127,15 @@ inline IterationSummary StartRow(const Summary& summary, double f, double gradie
   return row;
 }
 
-// Fills the final fields of the summary and returns it.
+// Fills the final fields of the summary and moves it out (the driver returns right after; a
+// copy would allocate for the message and a long active set).
 inline Summary Finish(Summary* summary, TerminationType t, double f, double gradient_norm,
                       const Stopwatch& clock) {
   summary->termination = t;
   summary->final_cost = f;
   summary->gradient_norm = gradient_norm;
   summary->total_time_s = clock.seconds();
-  return *summary;
+  return std::move(*summary);
 }
 
 }  // namespace cmc::internal

@@ -247,7 +247,6 @@ class TrustRegionDriver {
             kRoundOff * std::max(1.0, std::abs(f)) + 10.0 * grad.norm() * r.violation;
         if (r.ok() && predicted <= floor &&
             theta_cone.norm() <= kNearlyStationary * std::max(1.0, std::abs(f))) {
-          summary.message = "predicted decrease at the round-off level of f";
           return finish(TerminationType::kFunctionTolerance);
         }
         lambda = std::max(lambda * nu, options.min_damping * scale);
@@ -286,10 +285,8 @@ class TrustRegionDriver {
         return finish(TerminationType::kConvergence);
       if (std::abs(f_old - f) <= options.function_tolerance * std::max(1.0, std::abs(f_old)))
         return finish(TerminationType::kFunctionTolerance);
-      if (row.step_norm <= options.step_tolerance * (1.0 + x->norm())) {
-        summary.message = "accepted step below step_tolerance";
+      if (row.step_norm <= options.step_tolerance * (1.0 + x->norm()))
         return finish(TerminationType::kFunctionTolerance);
-      }
     }
   }
 };
