@@ -29,7 +29,8 @@ class SmallVector {
 
   std::size_t size() const { return size_; }
   bool empty() const { return size_ == 0; }
-  /// True while the elements live inside the object (a cleared list may still hold heap capacity).
+  /// True while the elements live inside the object (a cleared list may still hold heap
+  /// capacity from before).
   bool is_inline() const { return size_ <= kInline; }
 
   T* data() { return is_inline() ? inline_.data() : heap_.data(); }
