@@ -303,9 +303,6 @@ class NewtonProjection {
         phi = merit(trial, &ht, &gt);
         accepted = phi <= phi0 + 1e-4 * alpha * std::min(slope, 0.0);
       }
-#ifdef CMC_TRACE_PROJECTION
-      std::fprintf(stderr, "proj it %d viol %.3e |d| %.3e restoration %d rho %.3e phi0 %.6e slope %.3e accepted %d y0 %.6g %.6g %.6g\n", it, viol, dnorm, (int)restoration, rho, phi0, slope, (int)accepted, s.y[0], s.y.size() > 1 ? s.y[1] : 0.0, s.y.size() > 2 ? s.y[2] : 0.0);
-#endif
       if (!accepted) {
         // No decrease along d: either already at the projection (up to round-off) or stuck.
         if (viol <= tol.feasibility) {
