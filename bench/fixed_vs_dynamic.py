@@ -170,10 +170,10 @@ def main(argv):
             table, keys = t, k
             continue
         for key, pair in t.items():
+            if key not in keys:
+                keys.append(key)
             for variant, v in pair.items():
                 old = table.setdefault(key, {}).get(variant)
-                if key not in keys:
-                    keys.append(key)
                 faster = old is None or (v["ns"] is not None and
                                          (old["ns"] is None or v["ns"] < old["ns"]))
                 best = dict(v if faster else old)

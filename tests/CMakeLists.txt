@@ -2,10 +2,10 @@ find_package(Catch2 2 REQUIRED)
 include(CTest)
 include(Catch)
 
-# One binary, several translation units. They are listed slowest first (compile seconds, Release
-# / ASan -O0, measured: slsqp_projection 179 / 209, manifold 163 / 245, drivers 99 / 137,
-# gradient_descent 68 / 98, the rest under 30 each): make -j2 starts them in this order, and
-# the sanitizer build takes 429 s instead of 497 s with the two longest started last.
+# One binary, several translation units, listed slowest to compile first: make -j2 starts them
+# in this order, and with the two longest (slsqp_projection, manifold) started last the two
+# cores sat half idle at the end (`time cmake --build <dir> -j2` of the sanitizer build of
+# .ci/run: 497 s that way, 429 s this way).
 set(cmc_test_sources "")
 # The NLopt SLSQP retraction policy, when NLopt is installed.
 if(NLopt_FOUND)

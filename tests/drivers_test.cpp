@@ -15,16 +15,8 @@ using cmc::Vector;
 
 namespace {
 
-// Residual form of the half-sphere energy with gravity 0: r = sqrt(k) (x - target).
-struct Spring {
-  static constexpr int kInputSize = 3, kOutputSize = 3;
-  Vector<3> target;
-  template <class T>
-  bool operator()(const Vector<3, T>& x, Vector<3, T>& r) const {
-    r = x - target.cast<T>();
-    return true;
-  }
-};
+// Residual form of the half-sphere energy with gravity 0: r = x - target.
+using Spring = cmc_test::PullResidual<3>;
 
 // KKT at a dome point: grad f = sum_i mu_i grad g_i (active), mu >= 0, found by NNLS.
 void CheckDomeKkt(const Vector<3>& x, const Vector<3>& grad) {

@@ -95,8 +95,8 @@ TEST_CASE("product: two half-spheres pulled toward each other's targets", "[gd][
   CHECK(s.gradient_norm <= 1e-8);
 }
 
-// 0.5 |x_i - (0, -2, -1)|^2 summed over K half-spheres: every factor's minimizer is on its
-// equator (0, -1, 0), so all K inequalities end active.
+// The default PotentialEnergy (0.5 |x_i - (0, -2, -1)|^2) summed over K half-spheres: every
+// factor's minimizer is on its equator (0, -1, 0), so all K inequalities end active.
 struct PullEveryFactorDown {
   static constexpr int kInputSize = cmc::Dynamic;
   static constexpr int kOutputSize = 1;
@@ -104,10 +104,12 @@ struct PullEveryFactorDown {
   int input_size() const { return 3 * factors; }
   template <class T>
   bool operator()(const Vector<cmc::Dynamic, T>& x, Vector<1, T>& f) const {
+    const cmc_test::PotentialEnergy energy;
     f[0] = T(0.0);
     for (int i = 0; i < factors; ++i) {
-      const Vector<3, T> d = x.template segment<3>(3 * i) - Vector<3>(0.0, -2.0, -1.0).cast<T>();
-      f[0] += 0.5 * d.squaredNorm();
+      Vector<1, T> fi;
+      energy(Vector<3, T>(x.template segment<3>(3 * i)), fi);
+      f[0] += fi[0];
     }
     return true;
   }

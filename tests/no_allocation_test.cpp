@@ -123,29 +123,6 @@ void CheckSolves(const std::string& name, const M& m, const Cost& cost, const Re
          }));
 }
 
-// r = x - t: the residual form of a pull toward t (f = 0.5 |x - t|^2).
-template <int N>
-struct PullResidual {
-  static constexpr int kInputSize = N;
-  static constexpr int kOutputSize = N;
-  cmc::Vector<N> target;
-  template <class T>
-  bool operator()(const cmc::Vector<N, T>& x, cmc::Vector<N, T>& r) const {
-    r = x - target.template cast<T>();
-    return true;
-  }
-};
-
-struct Pull12 {
-  static constexpr int kInputSize = 12;
-  static constexpr int kOutputSize = 1;
-  template <class T>
-  bool operator()(const cmc::Vector<12, T>& x, cmc::Vector<1, T>& out) const {
-    out[0] = 0.5 * x.squaredNorm() + x[3] - x[4];
-    return true;
-  }
-};
-
 struct ProductCost {
   static constexpr int kInputSize = 15;
   static constexpr int kOutputSize = 1;
@@ -175,8 +152,9 @@ int main() {
   bx << 0.0, -0.5, 0.5, -1.0, 2.0, 0.0, -2.0, 0.0, 1.0, 1.0, 0.5, 0.5;
   bstep << 0.25, 0.5, 0.0, -1.0, 0.5, 0.5, -1.0, 0.5, 0.5, 0.5, 0.75, 0.75;
   bstep *= 0.2;
-  CheckKernels("big12/fixed", cmc_test::MakeBig12(), Pull12{}, bx, bstep, true);
-  CheckKernels("big12/dynamic", cmc_test::MakeBig12Dynamic(), cmc_test::DynamicCost<Pull12>{},
+  CheckKernels("big12/fixed", cmc_test::MakeBig12(), cmc_test::Big12Pull{}, bx, bstep, true);
+  CheckKernels("big12/dynamic", cmc_test::MakeBig12Dynamic(),
+               cmc_test::DynamicCost<cmc_test::Big12Pull>{},
                cmc::Vector<cmc::Dynamic>(bx), cmc::Vector<cmc::Dynamic>(bstep), false);
   // A compile-time product of the two.
   const cmc::Product product{cmc_test::MakeHalfSphere(), cmc_test::MakeBig12()};
@@ -189,29 +167,21 @@ int main() {
   // Whole solves: from the half-sphere's upper half toward an equator optimum, and from Big12's
   // interior to the corner where all four inequalities are active.
   const cmc_test::PotentialEnergy energy;  // 0.5 |x - (0, -2, -1)|^2
-  const PullResidual<3> spring{energy.target};
+  const cmc_test::PullResidual<3> spring{energy.target};
   const cmc::Vector<3> hx0(0.6, 0.0, 0.8);
   CheckSolves("half_sphere/fixed", cmc_test::MakeHalfSphere(), energy, spring, hx0, true);
   const cmc::Vector<12> bx0 = cmc_test::Big12InteriorStart();
-  const PullResidual<12> pull{cmc_test::Big12Pull::Target()};
+  const cmc_test::PullResidual<12> pull{cmc_test::Big12Pull::Target()};
   CheckSolves("big12/fixed", cmc_test::MakeBig12(), cmc_test::Big12Pull{}, pull, bx0, true);
   typename Product::Point px0;
   px0 << hx0, bx0;
-  const PullResidual<15> pull15{cmc::Vector<15>::Unit(1)};  // ProductCost = 0.5 |r|^2 - 0.5
+  // ProductCost = 0.5 |r|^2 - 0.5 with this residual.
+  const cmc_test::PullResidual<15> pull15{cmc::Vector<15>::Unit(1)};
   CheckSolves("half_sphere x big12/fixed", product, ProductCost{}, pull15, px0, true);
-  {
-    // The Dynamic twin allocates (the counter sees a solve's allocations).
-    const auto m = cmc_test::MakeHalfSphereDynamic();
-    cmc::Vector<cmc::Dynamic> x;
-    cmc::Summary s;
-    const long n = MallocsOf([&] {
-      x = cmc::Vector<cmc::Dynamic>(hx0);
-      s = cmc::GradientDescent<>{}.Solve(m, cmc_test::DynamicCost<cmc_test::PotentialEnergy>{},
-                                         &x);
-    });
-    Expect(s.converged() && n > 0, "half_sphere/dynamic: GradientDescent solve made " +
-                                       std::to_string(n) + " mallocs (want > 0)");
-  }
+  // The Dynamic twin allocates (the counter sees a solve's allocations).
+  CheckSolves("half_sphere/dynamic", cmc_test::MakeHalfSphereDynamic(),
+              cmc_test::DynamicCost<cmc_test::PotentialEnergy>{}, cmc::AsDynamic(spring),
+              cmc::Vector<cmc::Dynamic>(hx0), false);
   std::printf("%d failure(s)\n", g_failures);
   return g_failures == 0 ? 0 : 1;
 #endif

@@ -149,6 +149,19 @@ inline auto MakeHalfSphereDynamic() {
                   cmc::Inequalities{cmc::AsDynamic(CoordinateNonNegative<2>{})}};
 }
 
+// r = x - t: the residual form of a pull toward t (f = 0.5 |x - t|^2 with SumOfSquares).
+template <int N>
+struct PullResidual {
+  static constexpr int kInputSize = N;
+  static constexpr int kOutputSize = N;
+  Vector<N> target;
+  template <class T>
+  bool operator()(const Vector<N, T>& x, Vector<N, T>& r) const {
+    r = x - target.template cast<T>();
+    return true;
+  }
+};
+
 // The run-time-size twin of a fixed-size scalar cost: kInputSize = Dynamic, kOutputSize = 1
 // (cmc::AsDynamic makes the output size Dynamic too, which a cost may not be).
 template <class F>
