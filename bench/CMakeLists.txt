@@ -45,3 +45,27 @@ add_executable(lm_scaling_benchmark lm_scaling_benchmark.cpp)
 target_link_libraries(lm_scaling_benchmark PRIVATE cmc::cmc benchmark::benchmark)
 target_include_directories(lm_scaling_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 cmc_warnings(lm_scaling_benchmark)
+
+# cmc_fuzz: random problems from several families, every driver with every retraction policy,
+# each solve checked by the harness's own evaluation of the constraints (docs/fuzz.md).
+# One Dynamic functor type keeps the cmc instantiations few (9 with the Newton policy, 3 with
+# SLSQP), one source file per policy.
+set(cmc_fuzz_sources fuzz/cmc_fuzz.cpp fuzz/families.cpp fuzz/problem.cpp fuzz/runner.cpp
+  fuzz/solve_newton.cpp)
+if(NLopt_FOUND)
+  list(APPEND cmc_fuzz_sources fuzz/solve_slsqp.cpp)
+endif()
+add_executable(cmc_fuzz ${cmc_fuzz_sources})
+target_link_libraries(cmc_fuzz PRIVATE cmc::cmc)
+if(NLopt_FOUND)
+  target_link_libraries(cmc_fuzz PRIVATE cmc::nlopt)
+  target_compile_definitions(cmc_fuzz PRIVATE CMC_FUZZ_HAVE_NLOPT)
+endif()
+# Eigen's assertions stay on even in Release (-UNDEBUG comes after -DNDEBUG on the command
+# line): an assertion is one of the failures the harness counts. -O2 rather than Release's -O3:
+# about 15% less compile time (65 s against 76 s of CPU, GCC 12); the problems are tiny.
+target_compile_options(cmc_fuzz PRIVATE -UNDEBUG -O2)
+cmc_warnings(cmc_fuzz)
+if(CMC_BUILD_TESTS)
+  add_test(NAME fuzz_short COMMAND cmc_fuzz --solves 300 --seed 1)
+endif()

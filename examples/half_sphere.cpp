@@ -260,5 +260,8 @@ int main(int argc, char** argv) {
       std::printf("closed form   not unique (c = stiffness*target - gravity*e_z is 0 or points "
                   "straight down)\n");
   }
-  return summary.converged() ? 0 : 1;
+  // Success: a usable point where a stationarity test passed or f stopped changing.
+  const bool done = summary.converged() ||
+                    summary.termination == cmc::TerminationType::kFunctionTolerance;
+  return summary.IsSolutionUsable() && done ? 0 : 1;
 }

@@ -147,7 +147,11 @@ int main(int argc, char** argv) {
               RmsError(x_lm), RmsError(x_gd), (x_lm - x_gd).cwiseAbs().maxCoeff());
   std::printf("final max violation: LM %.2e, GD %.2e\n", chain.MaxViolation(x_lm),
               chain.MaxViolation(x_gd));
-  const bool ok = s_lm.converged() && s_gd.converged() && s_lm.iterations < s_gd.iterations;
+  const auto done = [](const cmc::Summary& s) {  // stationary, or f no longer changing
+    return s.IsSolutionUsable() &&
+           (s.converged() || s.termination == cmc::TerminationType::kFunctionTolerance);
+  };
+  const bool ok = done(s_lm) && done(s_gd) && s_lm.iterations < s_gd.iterations;
   std::printf("LM needed %d iterations, GD %d: %s\n", s_lm.iterations, s_gd.iterations,
               ok ? "LM converges in fewer iterations" : "UNEXPECTED");
   return ok ? 0 : 1;

@@ -13,6 +13,8 @@ if(NLopt_FOUND)
 endif()
 list(APPEND cmc_test_sources
   manifold_test.cpp
+  hard_input_test.cpp
+  problem_test.cpp
   drivers_test.cpp
   gradient_descent_test.cpp
   main.cpp
@@ -49,7 +51,18 @@ set(CMC_COMPILE_FAIL_CASES
   wrong_signature "cmc: the functor needs"
   not_a_template "cmc: the call operator must be a template"
   mismatched_inputs "cmc: every functor of one Cmc takes the whole point"
-  wrong_cost_size "cmc: the cost's kInputSize must equal")
+  wrong_cost_size "cmc: the cost's kInputSize must equal"
+  zero_tangent "cmc: as many equality outputs as variables"
+  problem_block_size "cmc: a variable's size differs from the size the factor's Blocks declare"
+  problem_handle_count "cmc: pass one variable handle per entry of the factor's Blocks"
+  problem_not_a_handle "cmc: after the factor"
+  problem_missing_blocks "cmc: a factor must declare"
+  problem_wrong_signature "cmc: the factor needs"
+  problem_not_template "cmc: the factor's call operator must be a template"
+  problem_dynamic_block "cmc: a factor with a cmc::Dynamic block must declare"
+  problem_empty_blocks "cmc: a factor must read at least one variable"
+  problem_cost_sigma "the second argument is sigma"
+  problem_initial_size "the initial value's compile-time size differs from N")
 list(LENGTH CMC_COMPILE_FAIL_CASES n)
 math(EXPR last "${n} - 1")
 foreach(i RANGE 0 ${last} 2)

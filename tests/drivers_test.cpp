@@ -66,7 +66,7 @@ TEST_CASE("trust-region Newton converges fast on a face whose Lagrangian is inde
           worst = std::max(worst, m.MaxViolation(xi));
         });
     INFO(s.FullReport());
-    CHECK(s.converged());
+    CHECK(cmc_test::AtSolution(s));
     CHECK((x - Vector<2>(1.0, 1.0)).norm() < 1e-8);
     CHECK(s.iterations <= 10);
     CHECK(worst <= 1e-10);
@@ -89,7 +89,7 @@ TEST_CASE("trust-region Newton reaches the half-sphere closed form", "[newton][h
             violations.push_back(m.MaxViolation(xi));
           });
       INFO(s.FullReport());
-      CHECK(s.converged());
+      CHECK(cmc_test::AtSolution(s));
       CHECK((x - cmc_test::HalfSphereMinimizer(e)).norm() < 1e-7);
       for (double v : violations) CHECK(v <= 1e-10);
       CHECK(s.iterations < 30);  // superlinear: a handful of steps, not hundreds
@@ -104,7 +104,7 @@ TEST_CASE("Levenberg-Marquardt: half-sphere spring, interior and equator", "[lm]
     const cmc::Summary s =
         cmc::LevenbergMarquardt<>{}.Solve(m, cmc::SumOfSquares{Spring{target}}, &x);
     INFO(s.FullReport());
-    CHECK(s.converged());
+    CHECK(cmc_test::AtSolution(s));
     const cmc_test::PotentialEnergy e{target, 0.0, 1.0};
     // Large residuals (|r| ~ 1 at the optimum): Gauss-Newton converges linearly, and the ratio
     // test cannot verify decreases below the retraction's feasibility noise (~1e-13 in f), which
@@ -119,7 +119,7 @@ TEST_CASE("Newton at a dome corner: KKT with non-negative multipliers", "[newton
   Vector<3> x(0.1, 0.2, 0.3);
   const cmc::Summary s = cmc::TrustRegionNewton<>{}.Solve(dome, cmc_test::PullToRim{}, &x);
   INFO(s.FullReport());
-  CHECK(s.converged());
+  CHECK(cmc_test::AtSolution(s));
   CHECK((x - Vector<3>(1, 0, 0)).norm() < 1e-8);
   CHECK(s.active_set.size() == 2);
   double f;
@@ -135,13 +135,13 @@ TEST_CASE("a boundary is released when its multiplier would be negative", "[newt
   const cmc_test::PotentialEnergy e{Vector<3>(0.0, 0.3, 2.0), 0.0, 1.0};
   Vector<3> x(1, 0, 0);
   const cmc::Summary s = cmc::TrustRegionNewton<>{}.Solve(m, e, &x);
-  CHECK(s.converged());
+  CHECK(cmc_test::AtSolution(s));
   CHECK(s.active_set.empty());
   CHECK((x - cmc_test::HalfSphereMinimizer(e)).norm() < 1e-7);
   Vector<3> y(1, 0, 0);
   const cmc::Summary l =
       cmc::LevenbergMarquardt<>{}.Solve(m, cmc::SumOfSquares{Spring{e.target}}, &y);
-  CHECK(l.converged());
+  CHECK(cmc_test::AtSolution(l));
   CHECK((y - x).norm() < 1e-6);  // LM's accuracy floor on this large-residual problem (above)
 }
 
@@ -160,7 +160,7 @@ TEST_CASE("LM on a product: the coupled pair converges, every iterate feasible",
         worst = std::max(worst, p.MaxViolation(xi));
       });
   INFO(s.FullReport());
-  CHECK(s.converged());
+  CHECK(cmc_test::AtSolution(s));
   CHECK(s.start_projected);
   CHECK(worst <= 1e-10);
   CHECK(calls == s.iterations + 1);
@@ -168,7 +168,7 @@ TEST_CASE("LM on a product: the coupled pair converges, every iterate feasible",
   Vector<6> z;
   z << 0, 0, 1, 0.3, 0.3, 0.3;
   const cmc::Summary g = cmc::GradientDescent<>{}.Solve(p, cmc::SumOfSquares{cmc_test::CoupledPair{}}, &z);
-  CHECK(g.converged());
+  CHECK(cmc_test::AtSolution(g));
   CHECK(std::abs(g.final_cost - s.final_cost) < 1e-9);
 }
 

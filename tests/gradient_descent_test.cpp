@@ -49,7 +49,7 @@ TEST_CASE("half-sphere: gradient descent reaches the closed-form minimizer",
       const cmc::Summary s = gd.Solve(m, energy, &x, rec);
       INFO("target " << energy.target.transpose() << " start " << start.transpose() << "\n"
                      << s.FullReport());
-      CHECK(s.converged());
+      CHECK(cmc_test::AtSolution(s));
       CHECK((x - expected).norm() < 1e-6);
       CHECK(rec.worst <= 1e-10);
       CHECK(s.max_violation <= 1e-10);
@@ -90,7 +90,7 @@ TEST_CASE("product: two half-spheres pulled toward each other's targets", "[gd][
   x << 0, 0, 1, 0, 0, 1;
   const cmc::Summary s = cmc::GradientDescent<>{}.Solve(p, cmc::SumOfSquares{cmc_test::CoupledPair{}}, &x);
   INFO(s.FullReport());
-  CHECK(s.converged());
+  CHECK(cmc_test::AtSolution(s));
   CHECK(p.MaxViolation(x) <= 1e-10);
   CHECK(s.gradient_norm <= 1e-8);
 }
@@ -145,7 +145,7 @@ TEST_CASE("a Summary reports an active set longer than it keeps inline", "[gd][p
   for (int i = 0; i < K; ++i) x.segment<3>(3 * i) = Vector<3>(0.6, 0.0, 0.8);
   const cmc::Summary s = cmc::GradientDescent<>{}.Solve(power, PullEveryFactorDown{K}, &x);
   INFO(s.FullReport());
-  REQUIRE(s.converged());
+  REQUIRE(cmc_test::AtSolution(s));
   REQUIRE(s.active_set.size() == static_cast<std::size_t>(K));
   for (int i = 0; i < K; ++i) {
     CHECK(s.active_set[static_cast<std::size_t>(i)] == i);  // global index of factor i's z >= 0
@@ -161,7 +161,7 @@ TEST_CASE("bad input: infeasible start is projected; empty sets and NaN are stat
     const cmc::Summary s = cmc::GradientDescent<>{}.Solve(m, cmc_test::PotentialEnergy{}, &x);
     CHECK(s.start_projected);
     CHECK(s.start_violation > 1.0);
-    CHECK(s.converged());
+    CHECK(cmc_test::AtSolution(s));
     CHECK((x - Vector<3>(0, -1, 0)).norm() < 1e-7);
   }
   SECTION("empty set") {

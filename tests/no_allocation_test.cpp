@@ -105,7 +105,7 @@ void CheckSolves(const std::string& name, const M& m, const Cost& cost, const Re
   typename M::Point x = x0;
   cmc::Summary s;
   const auto expect = [&](const char* driver, long n) {
-    Expect(s.converged(), name + ": " + driver + " converged (" + s.BriefReport() + ")");
+    Expect(cmc_test::AtSolution(s), name + ": " + driver + " at the solution (" + s.BriefReport() + ")");
     Expect(fixed ? n == 0 : n > 0, name + ": " + driver + " solve made " + std::to_string(n) +
                                        " mallocs" + (fixed ? " (want 0)" : " (want > 0)"));
   };

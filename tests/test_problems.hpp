@@ -12,6 +12,13 @@ namespace cmc_test {
 
 using cmc::Vector;
 
+// Stopped at the solution: a stationarity test passed (converged()), or f stopped changing at
+// its round-off level there (kFunctionTolerance; what converged() meant before it was narrowed
+// to stationarity). Every test that uses it also checks the point against the known answer.
+inline bool AtSolution(const cmc::Summary& s) {
+  return s.converged() || s.termination == cmc::TerminationType::kFunctionTolerance;
+}
+
 // |x|^2 = r^2
 template <int N = 3>
 struct Sphere {

@@ -31,9 +31,15 @@
 // Write `using std::sqrt; sqrt(x[0])` instead.
 #pragma once
 
+#include <cstdlib>
 #include <limits>
+#include <string>
 #include <type_traits>
+#include <typeinfo>
 #include <utility>
+#if defined(__GNUG__)
+#include <cxxabi.h>
+#endif
 
 #include "cmc/autodiff.hpp"
 #include "cmc/types.hpp"
@@ -59,6 +65,20 @@ inline const char* ToString(EvalStatus s) {
 }
 
 namespace internal {
+
+// A readable name of a functor type for messages (demangled where the compiler allows).
+template <class F>
+std::string TypeName() {
+#if defined(__GNUG__)
+  int status = 0;
+  char* name = abi::__cxa_demangle(typeid(F).name(), nullptr, nullptr, &status);
+  std::string out = status == 0 && name != nullptr ? name : typeid(F).name();
+  std::free(name);
+  return out;
+#else
+  return typeid(F).name();
+#endif
+}
 
 template <class F, class = void>
 struct HasInputSize : std::false_type {};

@@ -48,7 +48,7 @@ class GradientDescent {
     double grow = 2.0;                   // alpha_0 = grow * last alpha when BB is not usable
     bool spectral_step = true;           // Barzilai-Borwein alpha_0
     int max_backtracks = 50;
-    Tolerances tolerances;               // feasibility / active / rank (shared with retraction)
+    Tolerances tolerances;               // feasibility / active / rank; handed to the retraction
 
     bool IsValid(std::string* why = nullptr) const {
       auto fail = [&](const char* m) {
@@ -89,13 +89,15 @@ class GradientDescent {
       summary.message = why;
       return summary;
     }
-    if (!internal::PrepareStart(manifold, cost, retraction, options.tolerances, x, &summary,
+    const Retraction policy = internal::WithTolerances(retraction, options.tolerances);
+    if (!internal::PrepareStart(manifold, cost, policy, options.tolerances, x, &summary,
                                 clock)) {
       summary.total_time_s = clock.seconds();
       return summary;
     }
 
     typename M::Frame frame{};
+    FrameStatus frame_status = FrameStatus::kOk;
     double f = 0.0;
     Point grad;
     Tangent theta;
@@ -109,7 +111,7 @@ class GradientDescent {
               [&](const typename M::Frame&, double* fx, Point* gx) {
                 return EvaluateCostGradient(cost, *x, fx, gx);
               },
-              &frame, &f, &grad, &d, &theta, &summary))
+              &frame, &f, &grad, &d, &theta, &summary, &frame_status))
         return false;
       projected_grad = -manifold.ToAmbient(frame, theta);
       num_active = static_cast<int>(summary.active_set.size());
@@ -134,24 +136,28 @@ class GradientDescent {
       if (gnorm <= options.gradient_tolerance) return finish(TerminationType::kConvergence);
       if (k > options.max_iterations) return finish(TerminationType::kMaxIterations);
 
-      const double slope = -gnorm * gnorm;
+      const double g2 = gnorm * gnorm;
+      const double round_off = 8.0 * std::numeric_limits<double>::epsilon() * std::abs(f);
+      // A first trial whose decrease could not be measured proves nothing (a Barzilai-Borwein
+      // step after an active-set change can be tiny): start from a step that can.
+      if (alpha * g2 <= round_off) alpha = std::max(alpha, options.initial_step_size);
       bool accepted = false;
+      bool armijo_failed = false;  // the last trial was evaluated and gave too little decrease
+      bool at_round_off = false;
       double f_new = f;
       int inner = 0;
       RetractionResult r;
-      const double round_off =
-          8.0 * std::numeric_limits<double>::epsilon() * std::max(1.0, std::abs(f));
-      bool at_round_off = false;
       for (int b = 0; b < options.max_backtracks && !accepted; ++b, alpha *= options.backtrack) {
-        // Decreases below the round-off of f cannot be verified; stop shrinking there.
-        if (alpha * gnorm * gnorm <= round_off && r.ok() &&
-            gnorm <= 1e-6 * std::max(1.0, std::abs(f))) {
+        // Stationary to machine precision: a trial whose first-order decrease alpha |theta|^2
+        // was at most 2x the round-off of f failed, so no smaller step can show a decrease.
+        if (armijo_failed && alpha * g2 <= round_off) {
           at_round_off = true;
           break;
         }
+        armijo_failed = false;
         const Tangent step = alpha * theta;
         const Point v = manifold.ToAmbient(frame, step);
-        r = manifold.Retract(retraction, frame, v, &y);
+        r = manifold.Retract(policy, frame, v, &y);
         ++summary.retractions;
         inner += r.iterations;
         if (!r.ok()) {
@@ -160,15 +166,16 @@ class GradientDescent {
         }
         ++summary.cost_evaluations;
         if (EvaluateCost(cost, y, &f_new) != EvalStatus::kOk) continue;
-        accepted = f_new <= f + options.armijo * alpha * slope;
+        accepted = f_new <= f - options.armijo * alpha * g2;
         if (accepted) break;
+        armijo_failed = true;
       }
       if (!accepted) {
-        // The required decrease fell below the round-off of f before a step passed: x is
-        // stationary to machine precision, not a failure.
         if (at_round_off) return finish(TerminationType::kFunctionTolerance);
-        return finish(TerminationType::kLineSearchFailed);
+        return finish(internal::NoProgress(frame_status, &summary,
+                                           "no step of the line search decreased f enough"));
       }
+      if (!r.exact()) ++summary.inexact_retractions;
 
       row = IterationSummary{};
       row.iteration = k;
@@ -180,6 +187,7 @@ class GradientDescent {
       const double f_old = f;
       const Point s_k = y - *x;
       const Point old_grad = projected_grad;
+      const SmallVector<int, 32> old_active = summary.active_set;
       *x = y;
       summary.iterations = k;
       if (!linearize()) {
@@ -187,8 +195,12 @@ class GradientDescent {
         summary.total_time_s = clock.seconds();
         return summary;
       }
+      // Barzilai-Borwein sees the curvature of one face; across an active-set change s and y
+      // belong to different faces, and the quotient means nothing.
+      const bool same_face = old_active == summary.active_set;
       const double sy = s_k.dot(projected_grad - old_grad);
-      alpha = options.spectral_step && sy > 0.0 ? s_k.squaredNorm() / sy : alpha * options.grow;
+      alpha = options.spectral_step && same_face && sy > 0.0 ? s_k.squaredNorm() / sy
+                                                             : alpha * options.grow;
       alpha = std::min(alpha, options.max_step_size);
       row.cost = f;
       row.cost_change = f_old - f;
@@ -197,7 +209,8 @@ class GradientDescent {
       row.time_s = clock.seconds();
       if (!internal::InvokeCallbacks(row, *x, callbacks...))
         return finish(TerminationType::kUserStop);
-      if (std::abs(f_old - f) <= options.function_tolerance * std::max(1.0, std::abs(f_old)))
+      // Relative to f itself, so that scaling the cost changes nothing.
+      if (std::abs(f_old - f) <= options.function_tolerance * std::abs(f_old))
         return finish(TerminationType::kFunctionTolerance);
     }
   }

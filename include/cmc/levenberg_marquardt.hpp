@@ -7,8 +7,12 @@
 //   cmc::Summary s = lm.Solve(chain, cmc::SumOfSquares{Residuals{}}, &x,
 //                             cmc::PrintProgress{std::cout});
 //
-// Model: A = (J_r B)^T (J_r B) with J_r the residual Jacobian (AD) and B the tangent basis;
-// the damped step, ratio test and stopping rules are in cmc/internal/trust_region_core.hpp.
+// Model: A = (J_r B)^T (J_r B) - B^T (sum nu_i hess h_i + sum mu_j hess g_j) B with J_r the
+// residual Jacobian (AD), B the tangent basis and nu, mu the multiplier estimates: Gauss-Newton
+// for the cost plus the constraints' curvature, which a residual that is not zero at the
+// solution makes matter (a Riemannian Gauss-Newton model; TrustRegionOptions::
+// constraint_curvature turns the second term off). The damped step, ratio test and stopping
+// rules are in cmc/internal/trust_region_core.hpp.
 #pragma once
 
 #include "cmc/cost.hpp"
@@ -20,7 +24,10 @@ namespace internal {
 
 struct GaussNewtonModel {
   static constexpr const char* kName = "levenberg-marquardt";
-  static constexpr bool kSemidefinite = true;  // J^T J
+  // J^T J alone is; the constraint-curvature term (TrustRegionOptions::constraint_curvature)
+  // can make the model indefinite across the blocking face, which Convexify handles.
+  static constexpr bool kSemidefinite = false;
+  static constexpr bool kExactDecrease = true;  // Decrease() is free of cancellation
 
   template <class M, class Cost>
   EvalStatus Gradient(const M&, const Cost& cost, const typename M::Point& x,
@@ -49,8 +56,8 @@ struct GaussNewtonModel {
 
   template <class M, class Cost, class A>
   EvalStatus Hessian(const M& manifold, const Cost& cost, const typename M::Point& x,
-                     const typename M::Point&, typename M::Frame* frame, A* model,
-                     Summary*) const {
+                     const typename M::Point& grad, const TrustRegionOptions& options,
+                     typename M::Frame* frame, A* model, Summary* summary) const {
     using F = decltype(cost.residual);
     constexpr int R = FunctorTraits<F>::kOutputSize;
     Vector<R> r;
@@ -64,7 +71,10 @@ struct GaussNewtonModel {
       JB.row(i) = manifold.ToTangent(*frame, row).transpose();
     }
     *model = JB.transpose() * JB;  // a real matrix product: JB is large for long chains
-    return EvalStatus::kOk;
+    if (!options.constraint_curvature || manifold.num_equalities() + manifold.num_inequalities() == 0)
+      return EvalStatus::kOk;
+    manifold.EstimateEqualityMultipliers(frame, grad);
+    return manifold.SubtractConstraintCurvature(*frame, x, 0, model, &summary->gradient_evaluations);
   }
 };
 

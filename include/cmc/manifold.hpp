@@ -142,6 +142,10 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
   static_assert(kTangentSize == Dynamic || kTangentSize >= 0,
                 "cmc: more equality outputs than variables: the manifold would be empty or "
                 "rank-deficient (eq. 5)");
+  static_assert(kTangentSize != 0,
+                "cmc: as many equality outputs as variables: M is a set of isolated points "
+                "(tangent size 0) and there is nothing to optimize; find the point with "
+                "NewtonProjection's Project on a Cmc of cmc::Dynamic sizes, or drop an equality");
 
   using Point = Vector<kAmbientSize>;
   using Tangent = Vector<kTangentSize>;
@@ -194,6 +198,44 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     const EvalStatus s = internal::EvaluateStack(equalities_, x, h, J_h_x, num_equalities_);
     if (s != EvalStatus::kOk) return s;
     return internal::EvaluateStack(inequalities_, x, g, J_g_x, num_inequalities_);
+  }
+
+  /// The first functor that cannot be evaluated (value and Jacobian) at x, described for a
+  /// message: "inequality functor 2 of 3 (rows 4-5, type Foo): functor produced NaN or Inf".
+  /// kOk, and *where untouched, when every functor can.
+  EvalStatus DescribeFailure(const Point& x, std::string* where) const {
+    if (x.size() != ambient_size_) {
+      *where = "x has " + std::to_string(x.size()) + " entries, the functors take " +
+               std::to_string(ambient_size_);
+      return EvalStatus::kWrongSize;
+    }
+    EvalStatus status = EvalStatus::kOk;
+    auto scan = [&](const auto& functors, const char* kind) {
+      constexpr int count = static_cast<int>(std::tuple_size_v<std::decay_t<decltype(functors)>>);
+      int index = 0, row = 0;
+      internal::ForEachInTuple(functors, [&](const auto& f) {
+        using F = std::decay_t<decltype(f)>;
+        const int m = OutputSize(f);
+        if (status == EvalStatus::kOk) {
+          Vector<FunctorTraits<F>::kOutputSize> y;
+          Matrix<FunctorTraits<F>::kOutputSize, FunctorTraits<F>::kInputSize> J;
+          status = EvaluateJacobian(f, x, &y, &J);
+          if (status != EvalStatus::kOk) {
+            *where = std::string(kind) + " functor " + std::to_string(index + 1) + " of " +
+                     std::to_string(count) + " (rows " + std::to_string(row) + "-" +
+                     std::to_string(row + m - 1) + ", type " + internal::TypeName<F>() +
+                     "): " + ToString(status);
+            if (status == EvalStatus::kNonFinite && y.size() == m && y.hasNaN())
+              *where += " (an output that is NaN may have been left unwritten)";
+          }
+        }
+        ++index;
+        row += m;
+      });
+    };
+    scan(equalities_, "equality");
+    if (status == EvalStatus::kOk) scan(inequalities_, "inequality");
+    return status;
   }
 
   /// max(|h|_inf, max(-g, 0)); +inf when the functors cannot be evaluated at x.
@@ -279,14 +321,58 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     return EvalStatus::kOk;
   }
 
-  /// Writes every inequality linearized in tangent coordinates, g + (J_g B) theta >= 0, into
-  /// rows [row, row + ng) and columns [col, col + n) of *G (pre-sized, zero elsewhere) and *g.
+  /// A(offset.., offset..) -= B^T (sum nu_i hess h_i + sum mu_j hess g_j) B with the frame's
+  /// multiplier estimates (EstimateEqualityMultipliers after ProjectOntoCone): the constraints'
+  /// curvature in tangent coordinates, by forward differences of J_c^T (nu, mu) along the
+  /// basis (backward where the functors cannot be evaluated ahead). One Jacobian evaluation per
+  /// tangent direction, counted in *evaluations; none when every multiplier is zero.
+  template <class Square>
+  EvalStatus SubtractConstraintCurvature(const Frame& frame, const Point& x, int offset,
+                                         Square* A, int* evaluations) const {
+    const int n = tangent_size();
+    Point c0;
+    EvalStatus s = ConstraintGradientTimesMultipliers(frame, x, &c0);
+    if (s != EvalStatus::kOk || n == 0 || c0.cwiseAbs().maxCoeff() == 0.0) return s;
+    const double eps = 1.5e-8 * std::max(1.0, x.cwiseAbs().maxCoeff());
+    Matrix<kTangentSize, kTangentSize> C(n, n);
+    for (int j = 0; j < n; ++j) {
+      const Point b = frame.basis.col(j);
+      Point cj;
+      double step = eps;
+      s = ConstraintGradientTimesMultipliers(frame, Point(x + step * b), &cj);
+      if (s != EvalStatus::kOk) {
+        step = -eps;
+        s = ConstraintGradientTimesMultipliers(frame, Point(x + step * b), &cj);
+      }
+      ++*evaluations;
+      if (s != EvalStatus::kOk) return s;
+      C.col(j) = frame.basis.transpose().lazyProduct(Point((cj - c0) / step));
+    }
+    A->block(offset, offset, n, n) -= 0.5 * (C + C.transpose());
+    return EvalStatus::kOk;
+  }
+
+  /// Writes every inequality linearized in tangent coordinates, g + T theta >= 0 (T = J_g B),
+  /// into rows [row, row + ng) and columns [col, col + n) of *G (pre-sized, zero elsewhere) and
+  /// *g: the step QP's rows. Two kinds of rows are written as zero (no constraint), and left to
+  /// the retraction, which enforces every inequality exactly: degenerate active rows (their
+  /// cone row would be noise, see ComputeTangentSpace), and inactive rows whose boundary meets
+  /// M at a shallow angle (|T_i| < kMinStepRowSine |grad g_i|): near a tangency their
+  /// linearization would cap every step at half the distance to the touching point.
   template <class GMat, class GVec>
   void InequalityRows(const Frame& frame, int row, int col, GMat* G, GVec* g) const {
     if constexpr (kNumInequalities != 0) {
       const int ng = num_inequalities_;
-      G->block(row, col, ng, frame.basis.cols()) = frame.J_g_x.lazyProduct(frame.basis);
+      const int n = static_cast<int>(frame.basis.cols());
+      G->block(row, col, ng, n) = frame.tangent_rows;
       g->segment(row, ng) = frame.g;
+      for (int k = 0; k < frame.degenerate.size(); ++k)
+        G->block(row + frame.degenerate[k], col, 1, n).setZero();
+      for (int i = 0; i < ng; ++i) {
+        if (frame.g[i] > 0.0 &&
+            frame.tangent_rows.row(i).norm() < internal::kMinStepRowSine * frame.gradient_norms[i])
+          G->block(row + i, col, 1, n).setZero();
+      }
     } else {
       (void)frame, (void)row, (void)col, (void)G, (void)g;
     }
@@ -305,10 +391,20 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     }
   }
 
-  /// Appends the indices of the active inequalities, offset by `offset`.
+  /// Appends the indices of the active inequalities (the cone's and the degenerate ones, in
+  /// increasing order), offset by `offset`.
   template <class Out>
   void AppendActiveSet(const Frame& frame, int offset, Out* out) const {
-    for (int k = 0; k < frame.active.size(); ++k) out->push_back(offset + frame.active[k]);
+    int a = 0, d = 0;
+    const int na = static_cast<int>(frame.active.size());
+    const int nd = static_cast<int>(frame.degenerate.size());
+    while (a < na || d < nd) {
+      if (d >= nd || (a < na && frame.active[a] < frame.degenerate[d])) {
+        out->push_back(offset + frame.active[a++]);
+      } else {
+        out->push_back(offset + frame.degenerate[d++]);
+      }
+    }
   }
 
   template <class Policy>

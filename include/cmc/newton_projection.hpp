@@ -3,6 +3,8 @@
 // solved as a small SQP with the exact Hessian of its Lagrangian (quadratic convergence).
 //
 //   cmc::NewtonProjection retraction;                  // default options
+//   std::string why;
+//   if (!retraction.IsValid(&why)) { /* bad Options; why says which */ }
 //   cmc::Vector<3> y;
 //   cmc::RetractionResult r = half_sphere.Retract(retraction, frame, v, &y);   // y = R_x(v)
 //   r = half_sphere.Project(retraction, x0, &y);       // y = nearest feasible point to x0
@@ -12,20 +14,38 @@
 // (with the curvature term  - sum nu_i hess h_i - sum lambda_j hess g_j  added to |d|^2 once
 // multipliers are known) exactly: the equalities are eliminated with the QR of J_h^T (min-norm
 // part plus null-space part), which leaves a strictly convex QP in the inequalities
-// (cmc/qp.hpp). Every
-// inequality is linearized, so a step that crosses a boundary lands on it and a step that
-// leaves a boundary leaves it. Globalization: the exact-penalty merit
+// (cmc/qp.hpp). Every inequality is linearized, so a step that crosses a boundary lands on it
+// and a step that leaves a boundary leaves it. Globalization: the exact-penalty merit
 //   phi(y) = 0.5 |y - z|^2 + rho (|h|_1 + |min(g, 0)|_1),  rho > |multipliers|_inf,
-// with a second-order correction (one min-norm Newton step back onto the constraints that the
-// step kept active) before backtracking, so curvature does not shrink good steps (Maratos). When
-// the linearized constraints are inconsistent, a min-norm Gauss-Newton step on the violated
-// constraints restores feasibility first. The result is certified: success only when
-// max(|h|, max(-g, 0)) <= Tolerances::feasibility at the returned point.
+// compared by its change, d.(d/2 - (z - y)) + rho dL1, not by its values: from a far start
+// 0.5 |y - z|^2 is ~|z|^2 and its round-off would swamp the decrease the step makes. A
+// second-order correction (one min-norm Newton step back onto the constraints that the step
+// kept active) comes before backtracking, so curvature does not shrink good steps (Maratos).
+//
+// Restoration: when the linearized constraints are inconsistent (or J_h loses rank, or the step
+// QP or its line search fails at an infeasible point), a regularized Gauss-Newton step on the
+// equalities and the violated inequalities decreases theta = 0.5 (|h|^2 + |min(g, 0)|^2). Where
+// it cannot, theta is either stationary (J_V^T c_V ~ 0) or not. A stationary theta above the
+// tolerance is a local minimum of the violation or a saddle: a symmetric start such as the
+// half-sphere from (0, 0, -2), where the axis is a minimum along the axis only. The iteration
+// then steps off along the null space of J_V (the `descent` hint first), at most
+// Options::max_perturbations times per solve; when it still ends at a stationary violation the
+// set looks empty (kInfeasible). A stall where theta is not stationary is kNotConverged.
+//
+// Statuses (cmc/retraction.hpp): kSuccess only when y is feasible to Tolerances::feasibility
+// AND the step QP, solved and certified at y, moved y by at most step_tolerance * (1 + |y| +
+// |z - y|) (y is then a KKT point of the projection up to round-off); kInexact when y is
+// feasible but the iteration stopped before that test passed (cap, failed line search, a QP
+// that could not be solved). On every other status *y is left untouched.
 #pragma once
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <string>
+#ifdef CMC_PW_TRACE
+#include <cstdio>
+#endif
 
 #include <Eigen/Core>
 
@@ -39,20 +59,172 @@
 
 namespace cmc {
 
+namespace internal {
+
+// The rows restoration drives to zero at one point: every equality and the violated
+// inequalities, c_V = [h; g_i < 0] with their gradients J_V. theta = 0.5 |c_V|^2 is the smooth
+// violation measure whose stationary points above the tolerance mean "the set looks empty"
+// (or a symmetric start). Shared by both retraction policies.
+template <class M>
+struct ViolatedRows {
+  static constexpr int MaxK = SizeAdd(M::kNumEqualities, M::kNumInequalities);
+  MatrixMax<Dynamic, M::kAmbientSize, MaxK, M::kAmbientSize> J;
+  BoundedVector<MaxK> c;
+
+  ViolatedRows(const typename M::EqualityValues& h, const typename M::InequalityValues& g,
+               const typename M::EqualityJacobian& J_h, const typename M::InequalityJacobian& J_g,
+               int n) {
+    const int nh = static_cast<int>(h.size());
+    const int ng = static_cast<int>(g.size());
+    int k = nh;
+    for (int i = 0; i < ng; ++i) k += g[i] < 0.0 ? 1 : 0;
+    J.resize(k, n);
+    c.resize(k);
+    if constexpr (M::kNumEqualities != 0) {
+      J.topRows(nh) = J_h;
+      c.head(nh) = h;
+    }
+    if constexpr (M::kNumInequalities != 0) {
+      for (int i = 0, j = nh; i < ng; ++i) {
+        if (g[i] < 0.0) {
+          J.row(j) = J_g.row(i);
+          c[j++] = g[i];
+        }
+      }
+    }
+    (void)J_h, (void)J_g;
+  }
+  int rows() const { return static_cast<int>(c.size()); }
+  double theta() const { return 0.5 * c.squaredNorm(); }
+
+  /// theta is stationary when a first-order move of length 1 + |y| downhill would remove less
+  /// than `kappa` of it: |J_V^T c_V| (1 + |y|) <= kappa |c_V|^2. Scale-free in the functors and
+  /// true at a local minimum of the violation and at a saddle (the axis of a symmetric start).
+  bool Stationary(double y_norm, double kappa) const {
+    const typename M::Point grad = J.transpose().lazyProduct(c);
+    return grad.norm() * (1.0 + y_norm) <= kappa * c.squaredNorm();
+  }
+
+  /// The Levenberg-Marquardt step -J^T (J J^T + lm max_i |J_i|^2 I)^-1 c (lm = 1e-10: the
+  /// min-norm Gauss-Newton step, or the least-squares one where rows are dependent); zero
+  /// when J is.
+  typename M::Point LevenbergMarquardtStep(double lm) const {
+    using Point = typename M::Point;
+    const int k = rows();
+    if (k == 0) return Point::Zero(J.cols());
+    BoundedMatrix<MaxK, MaxK> A = J.lazyProduct(J.transpose());
+    double largest = 0.0;
+    for (int i = 0; i < k; ++i) largest = std::max(largest, A(i, i));
+    if (!(largest > 0.0)) return Point::Zero(J.cols());
+    A.diagonal().array() += lm * largest;
+    Cholesky<Dynamic, MaxK> chol;
+    if (!chol.Compute(A)) return Point::Zero(J.cols());
+    return -(J.transpose().lazyProduct(chol.Solve(c)));
+  }
+};
+
+template <class H, class G>
+double ViolationTheta(const H& h, const G& g) {
+  double v = 0.0;
+  for (int i = 0; i < h.size(); ++i) v += h[i] * h[i];
+  for (int i = 0; i < g.size(); ++i) v += g[i] < 0.0 ? g[i] * g[i] : 0.0;
+  return 0.5 * v;
+}
+
+// The directions a stationary violation cannot see: an orthonormal basis of the row space of
+// J_V (modified Gram-Schmidt; a row dependent up to 1e-8 of its norm adds nothing), and unit
+// candidate directions orthogonal to it.
+template <class M>
+class ViolationNullSpace {
+ public:
+  using Point = typename M::Point;
+  static constexpr int kCandidates = 4;
+
+  explicit ViolationNullSpace(const ViolatedRows<M>& v)
+      : n_(static_cast<int>(v.J.cols())), Q_(n_, v.rows()) {
+    for (int i = 0; i < v.rows(); ++i) {
+      Point q = v.J.row(i).transpose();
+      const double norm0 = q.norm();
+      for (int j = 0; j < rank_; ++j) q -= Q_.col(j).dot(q) * Q_.col(j);
+      const double norm = q.norm();
+      if (norm > 1e-8 * norm0 && norm > 0.0) Q_.col(rank_++) = q / norm;
+    }
+  }
+  /// J_V has full column rank: no direction is invisible to it.
+  bool empty() const { return rank_ >= n_; }
+
+  /// Candidate `which` (0: `descent`, downhill for the cost, which picks among symmetric ways
+  /// out; 1-3: fixed sign patterns) projected onto the null space and normalized; false when
+  /// it has (almost) no part there.
+  bool Direction(int which, const Point* descent, Point* p) const {
+    if (which == 0) {
+      if (descent == nullptr || descent->size() != n_ || !descent->allFinite()) return false;
+      *p = *descent;
+    } else {
+      p->resize(n_);
+      for (int i = 0; i < n_; ++i) {
+        const bool plus = which == 1 || (which == 2 ? i % 2 == 0 : i % 3 != 1);
+        (*p)[i] = plus ? 1.0 : -1.0;
+      }
+    }
+    const double p0 = p->norm();
+    for (int j = 0; j < rank_; ++j) *p -= Q_.col(j).dot(*p) * Q_.col(j);
+    const double pn = p->norm();
+    if (!(pn > 1e-3 * p0)) return false;
+    *p /= pn;
+    return true;
+  }
+
+ private:
+  int n_;
+  MatrixMax<M::kAmbientSize, Dynamic, M::kAmbientSize, ViolatedRows<M>::MaxK> Q_;
+  int rank_ = 0;
+};
+
+}  // namespace internal
+
 class NewtonProjection {
  public:
   struct Options {
     Tolerances tolerances;          // feasibility is the certificate; rank for the QR
-    int max_iterations = 50;        // SQP iterations per retraction
-    int max_project_iterations = 500;  // per Project (a feasible start may be far from M)
-    double step_tolerance = 1e-13;  // converged when |d| <= step_tolerance * (1 + |y|)
-    int max_backtracks = 30;        // halvings of one SQP step
+    int max_iterations = 50;        // SQP iterations per retraction (>= 1)
+    int max_project_iterations = 500;  // per Project (a feasible start may be far from M; >= 1)
+    // Converged when the step is at most step_tolerance * (1 + |y| + |z - y|): the last term is
+    // the round-off of a step computed from z - y (a far start). In (0, 1).
+    double step_tolerance = 1e-13;
+    int max_backtracks = 30;        // halvings of one step (>= 0)
+    // Steps off a stationary point of the violation (a symmetric or singular start) per solve,
+    // before the set is declared empty near the point (>= 0).
+    int max_perturbations = 4;
   };
 
   NewtonProjection() = default;
   explicit NewtonProjection(const Options& options) : options_(options) {}
   const Options& options() const { return options_; }
   Options& mutable_options() { return options_; }
+
+  /// False (with the reason in *why) when the options cannot give a meaningful projection:
+  /// e.g. max_iterations = 0 would return the start point unprojected. Drivers check this
+  /// before a solve; Retract/Project do not.
+  bool IsValid(std::string* why = nullptr) const {
+    const auto fail = [&](const std::string& m) {
+      if (why != nullptr) *why = "NewtonProjection: " + m;
+      return false;
+    };
+    std::string t;
+    if (!options_.tolerances.IsValid(&t)) return fail("tolerances: " + t);
+    if (options_.max_iterations < 1)
+      return fail("max_iterations must be at least 1 (is " +
+                  std::to_string(options_.max_iterations) + ")");
+    if (options_.max_project_iterations < 1)
+      return fail("max_project_iterations must be at least 1 (is " +
+                  std::to_string(options_.max_project_iterations) + ")");
+    if (!(options_.step_tolerance > 0.0 && options_.step_tolerance < 1.0))
+      return fail("step_tolerance must be in (0, 1)");
+    if (options_.max_backtracks < 0) return fail("max_backtracks must be non-negative");
+    if (options_.max_perturbations < 0) return fail("max_perturbations must be non-negative");
+    return true;
+  }
 
   /// y = R_x(v), starting the iteration at the frame's point x (its Jacobians are reused).
   template <class M>
@@ -63,7 +235,7 @@ class NewtonProjection {
 
   /// y = the nearest feasible point to z (a feasible start from any x0).
   /// `descent` (optional): the direction to prefer when the iteration must step off a point
-  /// where the constraint Jacobian is singular (drivers pass -grad f at x0).
+  /// where the violation is stationary, e.g. a symmetric start (drivers pass -grad f at x0).
   template <class M>
   RetractionResult Project(const M& cmc, const typename M::Point& z, typename M::Point* y,
                            const typename M::Point* descent = nullptr) const {
@@ -81,9 +253,12 @@ class NewtonProjection {
     typename M::InequalityJacobian J_g_x;
   };
 
+  enum class Restoration { kMoved, kStuck, kStationary, kEvaluationFailed };
+
   template <class H, class G>
   static double L1(const H& h, const G& g) {
-    double v = h.cwiseAbs().sum();
+    double v = 0.0;
+    for (int i = 0; i < h.size(); ++i) v += std::abs(h[i]);
     for (int i = 0; i < g.size(); ++i) v += std::max(-g[i], 0.0);
     return v;
   }
@@ -100,7 +275,7 @@ class NewtonProjection {
     const Tolerances& tol = options_.tolerances;
     RetractionResult result;
     result.violation = std::numeric_limits<double>::infinity();
-    if (!z.allFinite()) {
+    if (!z.allFinite() || !start.allFinite()) {
       result.status = RetractionStatus::kEvaluationFailed;
       return result;
     }
@@ -128,98 +303,168 @@ class NewtonProjection {
     int perturbations = 0;
     ConstraintHessians<M> curvature;
 
+    // Restoration phase: entered where the SQP step cannot make progress on the violation,
+    // left once theta has dropped to kLeaveRestoration of its value at entry (or y is feasible),
+    // so that a stalled SQP step does not alternate with single restoration steps.
+    bool restoring = false;
+    double theta_entry = 0.0;
+    double lm = kMinLm;  // Levenberg-Marquardt parameter of the restoration steps
+    int slow = 0;  // consecutive SQP steps at infeasible points that barely reduced |c|_1
+    // One restoration step (or a perturbation off a stationary violation); false with the final
+    // status in `result` when the iteration has to stop.
+    const auto restore = [&]() {
+      if (!restoring) {
+        restoring = true;
+        theta_entry = internal::ViolationTheta(s.h, s.g);
+      }
+      slow = 0;
+      switch (RestorationIteration(cmc, descent, &perturbations, &lm, &s)) {
+        case Restoration::kMoved:
+          have_multipliers = false;
+          working.setConstant(false);
+          return true;
+        case Restoration::kStationary: result.status = RetractionStatus::kInfeasible; break;
+        case Restoration::kStuck: result.status = RetractionStatus::kNotConverged; break;
+        case Restoration::kEvaluationFailed:
+          result.status = RetractionStatus::kEvaluationFailed;
+          break;
+      }
+      return false;
+    };
+    // Feasible, but the optimality test did not pass.
+    const auto inexact = [&]() {
+      *y_out = s.y;
+      result.status = RetractionStatus::kInexact;
+      return result;
+    };
+
     for (int it = 0; it < max_iterations; ++it) {
       result.iterations = it + 1;
       const double viol = M::Violation(s.h, s.g);
       result.violation = viol;
+      const bool feasible = viol <= tol.feasibility;
+      if (restoring && (feasible || internal::ViolationTheta(s.h, s.g) <= kLeaveRestoration * theta_entry))
+        restoring = false;
+      if (restoring) {
+        if (!restore()) return result;
+        continue;
+      }
 
       Qr qr;
       qr.Compute(internal::StackGradients<M>(s.J_h_x, s.J_g_x, none), tol.rank);
       if (!qr.full_rank()) {
-        // Dependent equality gradients at this iterate (e.g. a start at a symmetric point):
-        // a regularized Gauss-Newton step usually moves off it. Where it does not, or where
-        // the end point itself is rank-deficient, eq. 5 fails and that is the status.
-        const Point step = RestorationStep<M>(s);
-        const bool moved = viol > tol.feasibility && step.allFinite() &&
-                           step.norm() > options_.step_tolerance * (1.0 + s.y.norm()) &&
-                           RestorationLineSearch(cmc, step, &s);
-        if (!moved) {
-          // Stuck where the violation is stationary and the Jacobian singular (a symmetric
-          // start such as x = 0 with h = 3 x1 - 2 x2^2 - 7): first-order steps cannot leave, so
-          // step a little along the null space of the Jacobian, a bounded number of times.
-          if (viol <= tol.feasibility || perturbations >= 2 || !PerturbAlongNullSpace(cmc, descent, &s)) {
-            result.status = RetractionStatus::kRankDeficient;
-            return result;
-          }
-          ++perturbations;
+        // Dependent equality gradients: at a feasible point eq. 5 fails, and that is the
+        // status; elsewhere (a start at a symmetric point, the centre of a sphere) restoration
+        // moves to where they are independent.
+        if (feasible) {
+          result.status = RetractionStatus::kRankDeficient;
+          return result;
         }
-        have_multipliers = false;
+        if (!restore()) return result;
         continue;
       }
       // Linearized projection in null-space form: d = d_p + Nb w with J_h d_p = -h (min-norm).
       Matrix<N, M::kTangentSize> Nb;
-      qr.NullSpace(nh, &Nb);
+      const int nt = static_cast<int>(s.y.size()) - nh;
+      if constexpr (M::kTangentSize != 0) qr.NullSpace(nh, &Nb);
       typename Qr::Coeffs minus_h = -s.h;
       const Point d_p = qr.MinNormSolve(minus_h);
       const Point r = z - s.y;
-      const int nt = static_cast<int>(Nb.cols());
       // Hessian of the projection's Lagrangian, H = I - sum nu_i hess h_i - sum lambda_j hess g_j,
       // from the previous step's multipliers: with it the iteration converges quadratically;
       // with H = I (the first step, or when H is not positive definite on the null space) it
       // is Gauss-Newton, linear with a rate that grows with the distance to M.
       Matrix<N, N> H = Matrix<N, N>::Identity(s.y.size(), s.y.size());
-      if (have_multipliers) {
+      bool curved = false;
+      if (have_multipliers && nt > 0) {
         // The constraint Hessians are differenced once and reused while y stays close to where
         // they were taken (one Jacobian per coordinate per refresh, not per iteration).
         if (!curvature.valid ||
             (s.y - curvature.at).norm() > kCurvatureRefresh * (1.0 + s.y.norm()))
           curvature.Compute(cmc, s);
         H -= curvature.Weighted(nu, lambda);
+        curved = true;
       }
-      // Nb is orthonormal, so with H = I the reduced Hessian is I and needs no product.
-      Matrix<M::kTangentSize, M::kTangentSize> W;
-      Vector<M::kTangentSize> c;
-      if (have_multipliers) {
-        const Matrix<N, M::kTangentSize> HNb = H.lazyProduct(Nb);
-        W.noalias() = Nb.transpose().lazyProduct(HNb);
-        c.noalias() = HNb.transpose().lazyProduct(d_p);  // Nb^T H d_p (H symmetric)
-        c.noalias() -= Nb.transpose().lazyProduct(r);
-      } else {
-        W.setIdentity(nt, nt);
-        c.noalias() = Nb.transpose().lazyProduct(d_p - r);
-      }
-      internal::Cholesky<M::kTangentSize> chol;
-      if (!chol.Compute(W)) {
-        H.setIdentity();
-        W.setIdentity(nt, nt);
-        c = -Nb.transpose().lazyProduct(r);
-        chol.Compute(W);
-      }
-      Point d;
-      bool restoration = false;
+      Point d = d_p;
+      bool solved = false;  // d is the step QP's certified solution
+      bool qp_failed = false;
       lambda.setZero(ng);
-      if constexpr (NG == 0) {
-        d = d_p + Nb.lazyProduct(chol.Solve(Vector<M::kTangentSize>(-c)));
-      } else {
-        const BoundedRowsMatrix<NG, M::kTangentSize> G = s.J_g_x.lazyProduct(Nb);
-        const BoundedVector<NG> b = -s.g - s.J_g_x.lazyProduct(d_p);
-        Vector<M::kTangentSize> w;
-        const QpInfo qp = SolveConvexQp(W, c, G, b, &w, &working, &lambda);
-        if (qp.status == QpStatus::kSolved || qp.status == QpStatus::kMaxIterations) {
-          d = d_p + Nb.lazyProduct(w);
+      if (nt == 0) {
+        // No freedom left by the equalities (a run-time size with nh = N): d_p is the step if
+        // it meets the linearized inequalities.
+        solved = true;
+        if constexpr (NG != 0) {
+          for (int i = 0; i < ng; ++i)
+            if (s.g[i] + s.J_g_x.row(i).dot(d_p) < -tol.feasibility) solved = false;
+        }
+        qp_failed = !solved;
+      } else if constexpr (M::kTangentSize != 0) {
+        // Nb is orthonormal, so with H = I the reduced Hessian is I and needs no product.
+        Matrix<M::kTangentSize, M::kTangentSize> W;
+        Vector<M::kTangentSize> c;
+        internal::Cholesky<M::kTangentSize> chol;
+        if (curved) {
+          const Matrix<N, M::kTangentSize> HNb = H.lazyProduct(Nb);
+          W.noalias() = Nb.transpose().lazyProduct(HNb);
+          c.noalias() = HNb.transpose().lazyProduct(d_p);  // Nb^T H d_p (H symmetric)
+          c.noalias() -= Nb.transpose().lazyProduct(r);
+          if (!chol.Compute(W)) curved = false;
+        }
+        const auto gauss_newton = [&]() {
+          H.setIdentity();
+          W.setIdentity(nt, nt);
+          c.noalias() = Nb.transpose().lazyProduct(Point(d_p - r));
+          chol.Compute(W);
+        };
+        if (!curved) gauss_newton();
+        if constexpr (NG == 0) {
+          d = d_p + Nb.lazyProduct(chol.Solve(Vector<M::kTangentSize>(-c)));
+          solved = true;
         } else {
-          restoration = true;
-          working.setConstant(false);
-          lambda.setZero(ng);
-          d = RestorationStep<M>(s);
+          BoundedRowsMatrix<NG, M::kTangentSize> G = s.J_g_x.lazyProduct(Nb);
+          BoundedVector<NG> b = -s.g - s.J_g_x.lazyProduct(d_p);
+          // A row that the normal step already satisfies and whose gradient is (nearly) normal
+          // to {h = 0} touches the set tangentially (the unit circle with y >= -1 at (0, -1)):
+          // its null-space row is noise that would block one direction along the set where
+          // the set goes on. It is left out of this step; the merit function, the
+          // second-order correction and the next linearization see the true constraint.
+          for (int i = 0; i < ng; ++i) {
+            if (b[i] <= tol.feasibility &&
+                G.row(i).norm() < tol.degenerate * s.J_g_x.row(i).norm()) {
+              G.row(i).setZero();
+              b[i] = std::min(b[i], 0.0);
+            }
+          }
+          Vector<M::kTangentSize> w;
+          QpInfo qp = SolveConvexQp(W, c, G, b, &w, &working, &lambda);
+          if (qp.status != QpStatus::kSolved && qp.status != QpStatus::kMaxIterations &&
+              curved && qp.status != QpStatus::kInfeasible) {
+            // The curvature made the QP unsolvable (not its constraints): Gauss-Newton instead.
+            curved = false;
+            gauss_newton();
+            working.setConstant(false);
+            qp = SolveConvexQp(W, c, G, b, &w, &working, &lambda);
+          }
+          if (qp.status == QpStatus::kSolved || qp.status == QpStatus::kMaxIterations) {
+            d = d_p + Nb.lazyProduct(w);
+            solved = qp.status == QpStatus::kSolved;
+          } else {
+            qp_failed = true;
+            working.setConstant(false);
+            lambda.setZero(ng);
+          }
         }
       }
-      if (!d.allFinite()) {
-        result.status = RetractionStatus::kSolverFailed;
-        return result;
+      if (!qp_failed && !d.allFinite()) qp_failed = true;
+      if (qp_failed) {
+        // No step: inconsistent linearization (restore) or a QP that cannot be solved here.
+        if (feasible) return inexact();
+        if (!restore()) return result;
+        continue;
       }
       const double dnorm = d.norm();
-      if (viol <= tol.feasibility && dnorm <= options_.step_tolerance * (1.0 + s.y.norm())) {
+      if (feasible && solved &&
+          dnorm <= options_.step_tolerance * (1.0 + s.y.norm() + r.norm())) {
         *y_out = s.y;
         result.status = RetractionStatus::kSuccess;
         return result;
@@ -227,7 +472,7 @@ class NewtonProjection {
 
       // Multipliers of this step (equalities by least squares on the QP's stationarity
       // H d + y - z = J_h^T nu + J_g^T lambda): they give the next Hessian and the penalty rho.
-      if (!restoration) {
+      {
         Point resid = H.lazyProduct(d) - r;
         if constexpr (NG != 0) {
           if (ng > 0) resid -= s.J_g_x.transpose().lazyProduct(lambda);
@@ -245,31 +490,28 @@ class NewtonProjection {
           const double needed = 2.0 * mult + 1e-8;
           rho = rho > 10.0 * needed ? needed : std::max(rho, needed);
         }
-      } else {
-        have_multipliers = false;
       }
 
-      // Merit and its directional derivative along d (linearized constraints are met by d).
-      const double dist0 = restoration ? 0.0 : 0.5 * r.squaredNorm();
+      // Merit change along d (the linearized constraints are met by d): computed as a
+      // difference, d.(d/2 - r) for the distance, so that it keeps its digits far from M.
       const double l1_0 = L1(s.h, s.g);
-      const double phi0 = dist0 + rho * l1_0;
-      const double slope = restoration ? -rho * l1_0 : (-r).dot(d) - rho * l1_0;
-      auto merit = [&](const Point& yt, typename M::EqualityValues* ht,
-                       typename M::InequalityValues* gt) {
+      const double slope = -r.dot(d) - rho * l1_0;
+      const double armijo = 1e-4 * std::min(slope, 0.0);
+      auto merit_change = [&](const Point& yt, typename M::EqualityValues* ht,
+                              typename M::InequalityValues* gt) {
         if (cmc.Evaluate(yt, ht, gt) != EvalStatus::kOk)
           return std::numeric_limits<double>::infinity();
-        const double dist = restoration ? 0.0 : 0.5 * (yt - z).squaredNorm();
-        return dist + rho * L1(*ht, *gt);
+        const Point dt = yt - s.y;
+        return dt.dot(0.5 * dt - r) + rho * (L1(*ht, *gt) - l1_0);
       };
 
       typename M::EqualityValues ht;
       typename M::InequalityValues gt;
       Point trial = s.y + d;
-      double phi = merit(trial, &ht, &gt);
-      bool accepted = phi <= phi0 + 1e-4 * std::min(slope, 0.0) ||
-                      (viol <= tol.feasibility && M::Violation(ht, gt) <= tol.feasibility &&
-                       phi <= phi0);
-      if (!accepted && !restoration && std::isfinite(phi)) {
+      double dphi = merit_change(trial, &ht, &gt);
+      bool accepted = dphi <= armijo ||
+                      (feasible && M::Violation(ht, gt) <= tol.feasibility && dphi <= 0.0);
+      if (!accepted && std::isfinite(dphi)) {
         // Second-order correction: a min-norm Newton step from the trial point back onto the
         // equalities and the inequalities that the QP step kept on their boundary.
         IndexList<NG> kept(ng);
@@ -286,10 +528,9 @@ class NewtonProjection {
           const Point corrected = trial + soc.MinNormSolve(rhs);
           typename M::EqualityValues hc;
           typename M::InequalityValues gc;
-          const double phic = merit(corrected, &hc, &gc);
-          if (phic <= phi0 + 1e-4 * std::min(slope, 0.0)) {
+          const double dphic = merit_change(corrected, &hc, &gc);
+          if (dphic <= armijo) {
             trial = corrected;
-            phi = phic;
             ht = hc;
             gt = gc;
             accepted = true;
@@ -300,20 +541,31 @@ class NewtonProjection {
       for (int k = 0; !accepted && k < options_.max_backtracks; ++k) {
         alpha *= 0.5;
         trial = s.y + alpha * d;
-        phi = merit(trial, &ht, &gt);
-        accepted = phi <= phi0 + 1e-4 * alpha * std::min(slope, 0.0);
+        dphi = merit_change(trial, &ht, &gt);
+        accepted = dphi <= alpha * armijo;
       }
       if (!accepted) {
-        // No decrease along d: either already at the projection (up to round-off) or stuck.
-        if (viol <= tol.feasibility) {
-          *y_out = s.y;
-          result.status = RetractionStatus::kSuccess;
-        } else {
-          result.status =
-              restoration ? RetractionStatus::kInfeasible : RetractionStatus::kNotConverged;
-        }
-        return result;
+        // No decrease along d: at a feasible point the projection did not settle (round-off
+        // near it, or a poor step); elsewhere restoration takes over for this iteration.
+        if (feasible) return inexact();
+        if (!restore()) return result;
+        continue;
       }
+      if (!feasible) {
+        // The linearized step removes the whole violation, so even a short accepted step
+        // should remove a good part of it; when step after step does not (the linearization
+        // is nearly inconsistent: the set may be empty, or the start symmetric), the merit's
+        // penalty grows without bound and restoration decides instead.
+        slow = L1(ht, gt) > kSlowSqp * l1_0 ? slow + 1 : 0;
+        if (slow >= kMaxSlowSqp) {
+          restoring = true;
+          theta_entry = internal::ViolationTheta(ht, gt);
+          slow = 0;
+        }
+      }
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "it %d sqp alpha %g viol %g -> %g |d| %g rho %g dphi %g slope %g solved %d\n", it, alpha, viol, M::Violation(ht, gt), dnorm, rho, dphi, slope, int(solved));
+#endif
       s.y = trial;
       if (cmc.EvaluateJacobians(s.y, &s.h, &s.g, &s.J_h_x, &s.J_g_x) != EvalStatus::kOk) {
         result.status = RetractionStatus::kEvaluationFailed;
@@ -321,17 +573,32 @@ class NewtonProjection {
       }
     }
     result.violation = M::Violation(s.h, s.g);
-    if (result.violation <= tol.feasibility) {
-      // Feasible but the projection's optimality did not settle: still a valid feasible point.
-      *y_out = s.y;
-      result.status = RetractionStatus::kSuccess;
-    } else {
-      result.status = RetractionStatus::kNotConverged;
-    }
+    if (result.violation <= tol.feasibility) return inexact();
+    result.status = RetractionStatus::kNotConverged;
     return result;
   }
 
   static constexpr double kCurvatureRefresh = 1e-2;
+  // An SQP step at an infeasible point is slow when it keeps more than kSlowSqp of |c|_1;
+  // kMaxSlowSqp slow steps in a row hand over to restoration.
+  static constexpr double kSlowSqp = 0.9;
+  static constexpr int kMaxSlowSqp = 3;
+  static constexpr double kLeaveRestoration = 0.25;
+  // A restoration step is at most this times (1 + |y|) (a guard against a nearly singular J_V).
+  static constexpr double kMaxRestorationStep = 100.0;
+  // theta is stationary when |J_V^T c_V| (1 + |y|) <= kStationary |c_V|^2: a first-order move
+  // of length 1 + |y| downhill would remove less than this fraction of the violation. After
+  // Levenberg-Marquardt found no decrease at all, the looser kStationaryAfterStall decides.
+  static constexpr double kStationary = 1e-8;
+  static constexpr double kStationaryAfterStall = 1e-5;
+  // Levenberg-Marquardt parameter, relative to the largest |row of J_V|^2.
+  static constexpr double kMinLm = 1e-10;
+  static constexpr double kMaxLm = 1e20;
+  // A restoration step that lands exactly on g_i = 0 leaves g_i at the round-off of its
+  // evaluation, eps |grad g_i| |y|; the fallback step aims this many of them inside.
+  static constexpr double kInsideRoundoff = 16.0;
+  // A perturbation moves y by this times (1 + |y|).
+  static constexpr double kPerturbation = 1e-3;
 
   // The Hessians of every constraint at one point, by forward differences of the AD Jacobians
   // (one Jacobian per coordinate; ~1e-8 relative accuracy, which keeps the convergence fast).
@@ -384,91 +651,121 @@ class NewtonProjection {
     }
   };
 
-  // y += delta p with p a unit vector orthogonal to every constraint gradient (the projection of
-  // a fixed vector onto the null space of J); false when there is no such direction.
+  // One iteration of restoration at an infeasible point: a Levenberg-Marquardt step on theta
+  // (Gauss-Newton while that works; *lm, relative to the largest |row of J_V|^2, grows on each
+  // failed trial and shrinks on success, so nearly dependent rows, where Gauss-Newton steps
+  // are huge and backtracking along them crawls, get gradient steps instead). Where theta is
+  // stationary, a perturbation along the null space of J_V (at most max_perturbations per
+  // solve). kStationary: stationary with no perturbation left; kStuck: no decrease although
+  // theta is not stationary.
   template <class M>
-  bool PerturbAlongNullSpace(const M& cmc, const typename M::Point* descent, State<M>* s) const {
-    constexpr int MaxK = internal::SizeAdd(M::kNumEqualities, M::kNumInequalities);
-    const int nh = static_cast<int>(s->h.size());
-    const int n = static_cast<int>(s->y.size());
-    MatrixMax<Dynamic, M::kAmbientSize, MaxK, M::kAmbientSize> J = s->J_h_x;
-    BoundedMatrix<MaxK, MaxK> JJt = J.lazyProduct(J.transpose());
-    JJt.diagonal().array() += 1e-9 * std::max(1.0, nh > 0 ? JJt.diagonal().maxCoeff() : 1.0);
-    internal::Cholesky<Dynamic, MaxK> chol;
-    if (nh > 0 && !chol.Compute(JJt)) return false;
-    for (int attempt = 0; attempt < 3; ++attempt) {
-      typename M::Point p(n);
-      if (attempt == 0) {
-        if (descent == nullptr || !descent->allFinite()) continue;
-        p = *descent;  // downhill first: of the symmetric ways out, the one the cost prefers
-      } else {
-        for (int i = 0; i < n; ++i) p[i] = (attempt == 1 || i % 2 == 0) ? 1.0 : -1.0;
+  Restoration RestorationIteration(const M& cmc, const typename M::Point* descent,
+                                   int* perturbations, double* lm, State<M>* s) const {
+    using Point = typename M::Point;
+    const internal::ViolatedRows<M> v(s->h, s->g, s->J_h_x, s->J_g_x,
+                                      static_cast<int>(s->y.size()));
+    const int k = v.rows();
+    const double theta0 = v.theta();
+    const double scale = 1.0 + s->y.norm();
+    if (!v.Stationary(s->y.norm(), kStationary) && k > 0) {
+      typename M::EqualityValues h;
+      typename M::InequalityValues g;
+      for (int attempt = 0; attempt <= options_.max_backtracks; ++attempt) {
+        Point step = v.LevenbergMarquardtStep(*lm);
+        const double length = step.norm();
+        if (length > kMaxRestorationStep * scale) step *= kMaxRestorationStep * scale / length;
+        // Decrease of the linear model 0.5 |c + J d|^2.
+        const double predicted = theta0 - 0.5 * (v.c + v.J.lazyProduct(step)).squaredNorm();
+        const Point trial = s->y + step;
+        if (predicted > 0.0 && step.allFinite() &&
+            cmc.Evaluate(trial, &h, &g) == EvalStatus::kOk) {
+          const double theta = internal::ViolationTheta(h, g);
+          if (theta < theta0 && theta0 - theta >= 1e-4 * predicted) {
+            *lm = std::max(*lm * 0.1, kMinLm);
+            return MoveTo(cmc, trial, s);
+          }
+        }
+        *lm = std::min(*lm * 10.0, kMaxLm);
       }
-      if (nh > 0) {
-        const BoundedVector<MaxK> t = chol.Solve(BoundedVector<MaxK>(J.lazyProduct(p)));
-        p -= J.transpose().lazyProduct(t);
-      }
-      if (p.norm() < 1e-3 * std::sqrt(static_cast<double>(n)) * (attempt == 0 ? 0.0 : 1.0) ||
-          p.norm() == 0.0)
-        continue;
-      const typename M::Point y = s->y + (1e-3 * (1.0 + s->y.norm()) / p.norm()) * p;
-      if (cmc.EvaluateJacobians(y, &s->h, &s->g, &s->J_h_x, &s->J_g_x) != EvalStatus::kOk)
-        return false;
-      s->y = y;
-      return true;
+      // Far from the origin a step onto g_i = 0 can be shorter than the spacing of doubles at y
+      // (the projection onto an unbounded polyhedron from 1e9 away): aim the violated and the
+      // nearly active inequalities a few round-offs of their evaluation inside instead.
+      const Restoration pushed = PushInside(cmc, theta0, scale, s);
+      if (pushed != Restoration::kStuck) return pushed;
+      // No trial decreased theta, down to steps of round-off length: stationary to the
+      // resolution of theta unless the gradient says otherwise.
+      if (!v.Stationary(s->y.norm(), kStationaryAfterStall)) return Restoration::kStuck;
     }
-    return false;
-  }
-
-  // Backtracking on the l1 violation along a restoration step; updates s on success.
-  template <class M>
-  bool RestorationLineSearch(const M& cmc, const typename M::Point& step, State<M>* s) const {
-    const double v0 = L1(s->h, s->g);
-    typename M::EqualityValues h;
-    typename M::InequalityValues g;
-    double alpha = 1.0;
-    for (int k = 0; k <= options_.max_backtracks; ++k, alpha *= 0.5) {
-      const typename M::Point trial = s->y + alpha * step;
+    // A stationary theta is a local minimum of the violation or a saddle (a symmetric start):
+    // step off it along the null space of J_V, where first-order steps cannot see the way out.
+    if (*perturbations >= options_.max_perturbations) return Restoration::kStationary;
+    const internal::ViolationNullSpace<M> null(v);
+    if (null.empty()) return Restoration::kStationary;
+    // The k-th perturbation starts at the k-th candidate, so that it does not repeat the last.
+    for (int attempt = 0; attempt < null.kCandidates; ++attempt) {
+      Point p;
+      if (!null.Direction((*perturbations + attempt) % null.kCandidates, descent, &p)) continue;
+      const Point trial = s->y + (kPerturbation * scale) * p;
+      typename M::EqualityValues h;
+      typename M::InequalityValues g;
       if (cmc.Evaluate(trial, &h, &g) != EvalStatus::kOk) continue;
-      if (L1(h, g) < (1.0 - 1e-4 * alpha) * v0) {
-        s->y = trial;
-        return cmc.EvaluateJacobians(s->y, &s->h, &s->g, &s->J_h_x, &s->J_g_x) == EvalStatus::kOk;
-      }
+      ++*perturbations;
+      *lm = kMinLm;
+      return MoveTo(cmc, trial, s);
     }
-    return false;
+    return Restoration::kStationary;
   }
 
-  // Min-norm Gauss-Newton step on the equalities and the violated inequalities, regularized
-  // so that it exists when their gradients are dependent.
   template <class M>
-  static typename M::Point RestorationStep(const State<M>& s) {
-    constexpr int MaxK = internal::SizeAdd(M::kNumEqualities, M::kNumInequalities);
-    const int nh = static_cast<int>(s.h.size());
-    const int ng = static_cast<int>(s.g.size());
+  static Restoration MoveTo(const M& cmc, const typename M::Point& y, State<M>* s) {
+    s->y = y;
+    return cmc.EvaluateJacobians(s->y, &s->h, &s->g, &s->J_h_x, &s->J_g_x) == EvalStatus::kOk
+               ? Restoration::kMoved
+               : Restoration::kEvaluationFailed;
+  }
+
+  // The Newton step onto h = 0 and g_i = sigma_i for the inequalities with g_i < sigma_i,
+  // sigma_i = kInsideRoundoff eps |grad g_i| (1 + |y|) (the round-off of evaluating g_i there);
+  // kMoved when it decreases theta, kStuck otherwise.
+  template <class M>
+  Restoration PushInside(const M& cmc, double theta0, double scale, State<M>* s) const {
+    using Point = typename M::Point;
+    constexpr int MaxK = internal::ViolatedRows<M>::MaxK;
+    const int nh = static_cast<int>(s->h.size());
+    const int ng = static_cast<int>(s->g.size());
+    MatrixMax<Dynamic, M::kAmbientSize, MaxK, M::kAmbientSize> J(nh + ng, s->y.size());
+    BoundedVector<MaxK> target(nh + ng);
+    if constexpr (M::kNumEqualities != 0) {
+      J.topRows(nh) = s->J_h_x;
+      target.head(nh) = s->h;
+    }
     int k = nh;
-    for (int i = 0; i < ng; ++i) k += s.g[i] < 0.0 ? 1 : 0;
-    MatrixMax<Dynamic, M::kAmbientSize, MaxK, M::kAmbientSize> J(
-        k, s.y.size());
-    BoundedVector<MaxK> c(k);
-    J.topRows(nh) = s.J_h_x;
-    c.head(nh) = s.h;
     if constexpr (M::kNumInequalities != 0) {
-      for (int i = 0, j = nh; i < ng; ++i) {
-        if (s.g[i] < 0.0) {
-          J.row(j) = s.J_g_x.row(i);
-          c[j++] = s.g[i];
+      for (int i = 0; i < ng; ++i) {
+        const double sigma = kInsideRoundoff * std::numeric_limits<double>::epsilon() *
+                             s->J_g_x.row(i).norm() * scale;
+        if (s->g[i] < sigma) {
+          J.row(k) = s->J_g_x.row(i);
+          target[k++] = s->g[i] - sigma;
         }
       }
     }
-    BoundedMatrix<MaxK, MaxK> JJt = J.lazyProduct(J.transpose());
-    // Regularization large enough that dependent rows give the least-squares step rather than
-    // round-off amplified by 1 / mu.
-    const double mu = 1e-9 * std::max(1.0, JJt.diagonal().maxCoeff());
-    JJt.diagonal().array() += mu;
+    if (k == nh) return Restoration::kStuck;
+    J.conservativeResize(k, Eigen::NoChange);
+    target.conservativeResize(k);
+    BoundedMatrix<MaxK, MaxK> A = J.lazyProduct(J.transpose());
+    double largest = 0.0;
+    for (int i = 0; i < k; ++i) largest = std::max(largest, A(i, i));
+    A.diagonal().array() += std::max(kMinLm * largest, 1e-300);
     internal::Cholesky<Dynamic, MaxK> chol;
-    if (!chol.Compute(JJt)) return M::Point::Constant(s.y.size(), std::nan(""));
-    const BoundedVector<MaxK> t = chol.Solve(c);
-    return -(J.transpose().lazyProduct(t));
+    if (!chol.Compute(A)) return Restoration::kStuck;
+    const Point trial = s->y - J.transpose().lazyProduct(chol.Solve(target));
+    typename M::EqualityValues h;
+    typename M::InequalityValues g;
+    if (!trial.allFinite() || cmc.Evaluate(trial, &h, &g) != EvalStatus::kOk ||
+        !(internal::ViolationTheta(h, g) < theta0))
+      return Restoration::kStuck;
+    return MoveTo(cmc, trial, s);
   }
 
   Options options_;

@@ -68,6 +68,11 @@ class Euclidean {
   double MaxViolation(const Point& x) const {
     return x.allFinite() ? 0.0 : std::numeric_limits<double>::infinity();
   }
+  EvalStatus DescribeFailure(const Point& x, std::string* where) const {
+    if (x.allFinite()) return EvalStatus::kOk;
+    *where = "an unconstrained block holds NaN or Inf";
+    return EvalStatus::kNonFinite;
+  }
   template <class Out>
   void AppendActiveSet(const Frame&, int, Out*) const {}
   void EstimateEqualityMultipliers(Frame*, const Point&) const {}
@@ -77,6 +82,10 @@ class Euclidean {
   }
   template <class GMat, class GVec>
   void InequalityRows(const Frame&, int, int, GMat*, GVec*) const {}
+  template <class Square>
+  EvalStatus SubtractConstraintCurvature(const Frame&, const Point&, int, Square*, int*) const {
+    return EvalStatus::kOk;
+  }
   template <class MuVec>
   void InequalityMultipliers(const Frame&, int, MuVec*) const {}
   template <class Policy>
@@ -207,6 +216,24 @@ class Composite {
     return v;
   }
 
+  // The first factor whose functors cannot be evaluated at x, described for a message.
+  template <class P>
+  EvalStatus DescribeFailure(const P& x, std::string* where) const {
+    EvalStatus status = EvalStatus::kOk;
+    int index = 0;
+    self().ForEach([&](auto, const auto& m, const Offsets& o) {
+      using Mi = std::decay_t<decltype(m)>;
+      if (status == EvalStatus::kOk) {
+        const typename Mi::Point xi = Segment<Mi::kAmbientSize>(x, o.ambient, m.ambient_size());
+        std::string inner;
+        status = m.DescribeFailure(xi, &inner);
+        if (status != EvalStatus::kOk) *where = "factor " + std::to_string(index) + ": " + inner;
+      }
+      ++index;
+    });
+    return status;
+  }
+
   template <class F, class P>
   void EstimateEqualityMultipliers(F* frame, const P& grad) const {
     self().ForEach([&](auto i, const auto& m, const Offsets& o) {
@@ -228,6 +255,20 @@ class Composite {
       status = m.ConstraintGradientTimesMultipliers(Derived::Get(frame, i), yi, &oi);
       if (status == EvalStatus::kOk)
         Segment<Mi::kAmbientSize>(*out, o.ambient, m.ambient_size()) = oi;
+    });
+    return status;
+  }
+
+  template <class F, class P, class Square>
+  EvalStatus SubtractConstraintCurvature(const F& frame, const P& x, int offset, Square* A,
+                                         int* evaluations) const {
+    EvalStatus status = EvalStatus::kOk;
+    self().ForEach([&](auto i, const auto& m, const Offsets& o) {
+      using Mi = std::decay_t<decltype(m)>;
+      if (status != EvalStatus::kOk) return;
+      const typename Mi::Point xi = Segment<Mi::kAmbientSize>(x, o.ambient, m.ambient_size());
+      status = m.SubtractConstraintCurvature(Derived::Get(frame, i), xi, offset + o.tangent, A,
+                                             evaluations);
     });
     return status;
   }
@@ -426,17 +467,25 @@ class Power : public internal::Composite<Power<M, K>> {
       (void)count;
       factors_.fill(m);
     }
+    CountSizes();
   }
-  /// Distinct copies (e.g. different parameters per time step).
-  explicit Power(Container factors) : factors_(std::move(factors)) {}
+  /// Distinct copies (e.g. different parameters per time step). With run-time sizes the copies
+  /// may differ in size (knots with different contact sets): every size below is a sum over
+  /// the factors.
+  explicit Power(Container factors) : factors_(std::move(factors)) { CountSizes(); }
 
   int count() const { return static_cast<int>(factors_.size()); }
-  const M& factor(int i) const { return factors_[static_cast<std::size_t>(i)]; }
-  int ambient_size() const { return count() * (factors_.empty() ? 0 : factors_[0].ambient_size()); }
-  int tangent_size() const { return count() * (factors_.empty() ? 0 : factors_[0].tangent_size()); }
-  int num_inequalities() const {
-    return count() * (factors_.empty() ? 0 : factors_[0].num_inequalities());
+  bool IsValid(std::string* why = nullptr) const {
+    if (factors_.empty()) {
+      if (why != nullptr) *why = "cmc: a Power with no factors";
+      return false;
+    }
+    return internal::Composite<Power<M, K>>::IsValid(why);
   }
+  const M& factor(int i) const { return factors_[static_cast<std::size_t>(i)]; }
+  int ambient_size() const { return ambient_size_; }
+  int tangent_size() const { return tangent_size_; }
+  int num_inequalities() const { return num_inequalities_; }
 
   // Linearize sizes a run-time-length frame itself, so a default-constructed Frame works.
   static void Prepare(Frame* frame, const Power& self) {
@@ -460,7 +509,19 @@ class Power : public internal::Composite<Power<M, K>> {
   }
 
  private:
+  void CountSizes() {
+    ambient_size_ = tangent_size_ = num_inequalities_ = 0;
+    for (const M& m : factors_) {
+      ambient_size_ += m.ambient_size();
+      tangent_size_ += m.tangent_size();
+      num_inequalities_ += m.num_inequalities();
+    }
+  }
+
   Container factors_;
+  int ambient_size_ = 0;
+  int tangent_size_ = 0;
+  int num_inequalities_ = 0;
 };
 
 }  // namespace cmc

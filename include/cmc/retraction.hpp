@@ -10,7 +10,8 @@
 //                                               typename M::Point* y) const;   // y = P_M(z)
 //
 // Contract (checked by tests/invariants.hpp for every policy):
-//  1. On kSuccess, y satisfies every constraint to Tolerances::feasibility.
+//  1. When ok() (kSuccess or kInexact), y satisfies every constraint to Tolerances::feasibility;
+//     kSuccess also certifies that y is the projection (its optimality test passed).
 //  2. On any other status, y is untouched: the caller keeps its feasible point.
 //  3. Retract(x, 0) = x and d/dt Retract(x, t v) at t = 0 is v for v in the tangent cone.
 #pragma once
@@ -20,10 +21,13 @@
 namespace cmc {
 
 enum class RetractionStatus {
-  kSuccess,            // y is feasible to Tolerances::feasibility
-  kNotConverged,       // iteration cap reached before feasibility was certified
-  kInfeasible,         // the linearized constraints are inconsistent and restoration stalled
-                       // (the set may be empty near the point)
+  kSuccess,            // y is feasible to Tolerances::feasibility and is the projection
+  kInexact,            // y is feasible to Tolerances::feasibility, but the projection's
+                       // optimality did not settle (iteration cap, or no further merit decrease)
+  kNotConverged,       // stopped (iteration cap, or a stalled line search) before feasibility
+                       // was reached, at a point where the violation is not stationary
+  kInfeasible,         // the violation reached a local minimum above the tolerance, and no
+                       // perturbation left it: the set looks empty near the point
   kRankDeficient,      // the equality Jacobian lost rank along the way
   kEvaluationFailed,   // a functor returned false or NaN/Inf
   kSolverFailed,       // the inner solver (QP, NLopt) failed or threw
@@ -32,8 +36,9 @@ enum class RetractionStatus {
 inline const char* ToString(RetractionStatus s) {
   switch (s) {
     case RetractionStatus::kSuccess: return "success";
-    case RetractionStatus::kNotConverged: return "not converged";
-    case RetractionStatus::kInfeasible: return "infeasible";
+    case RetractionStatus::kInexact: return "feasible, projection not converged";
+    case RetractionStatus::kNotConverged: return "stalled before reaching feasibility";
+    case RetractionStatus::kInfeasible: return "the constraints look inconsistent (empty set)";
     case RetractionStatus::kRankDeficient: return "rank-deficient constraints";
     case RetractionStatus::kEvaluationFailed: return "evaluation failed";
     case RetractionStatus::kSolverFailed: return "inner solver failed";
@@ -46,11 +51,21 @@ struct RetractionResult {
   int iterations = 0;       // inner iterations (summed over product factors)
   double violation = 0.0;   // max constraint violation at y (at the last iterate on failure)
 
-  bool ok() const { return status == RetractionStatus::kSuccess; }
+  /// y was written and is feasible (kSuccess or kInexact).
+  bool ok() const {
+    return status == RetractionStatus::kSuccess || status == RetractionStatus::kInexact;
+  }
+  /// y is the certified projection.
+  bool exact() const { return status == RetractionStatus::kSuccess; }
 
-  // Combines the results of independent factors: the first failure wins.
+  // Combines the results of independent factors: the first failure wins; a feasible but
+  // inexact factor makes the whole result inexact.
   void Merge(const RetractionResult& other) {
-    if (ok() && !other.ok()) status = other.status;
+    if (ok() && !other.ok()) {
+      status = other.status;
+    } else if (exact() && other.status == RetractionStatus::kInexact) {
+      status = RetractionStatus::kInexact;
+    }
     iterations += other.iterations;
     violation = std::max(violation, other.violation);
   }

@@ -3,42 +3,56 @@
 //   R_x(v) = argmin_y |y - (x + v)|^2  s.t.  h(y) = 0, g(y) >= 0,
 // with NLopt's SLSQP (NLOPT_LD_SLSQP) instead of cmc's own Newton-SQP. It is a drop-in
 // replacement for cmc::NewtonProjection (same Options shape, same Retract/Project templates,
-// same RetractionResult), useful as an independent cross-check of the default policy and as a
-// baseline in benchmarks. It needs libnlopt-cxx-dev (CMake: link cmc::nlopt); it is not part of
-// the umbrella header cmc/cmc.hpp, and this is the only cmc header that includes <nlopt.hpp>.
+// same RetractionResult, IsValid), useful as an independent cross-check of the default policy
+// and as a baseline in benchmarks. It needs libnlopt-cxx-dev (CMake: link cmc::nlopt); it is not
+// part of the umbrella header cmc/cmc.hpp, and this is the only cmc header that includes
+// <nlopt.hpp>.
 //
 //   #include <cmc/slsqp_projection.hpp>
 //   cmc::SlsqpProjection::Options opts;
-//   opts.max_evaluations = 100;                        // NLopt maxeval (always set)
+//   opts.max_evaluations = 100;                        // NLopt evaluations per projection
 //   cmc::SlsqpProjection slsqp(opts);
 //   cmc::Vector<3> y;
 //   cmc::RetractionResult r = half_sphere.Retract(slsqp, frame, v, &y);   // y = R_x(v)
 //   r = half_sphere.Project(slsqp, x0, &y);            // y = nearest feasible point to x0
 //   if (!r.ok()) { /* y untouched; ToString(r.status) says why */ }
-//   // r.iterations: NLopt objective evaluations plus polishing steps.
+//   // r.iterations: NLopt objective evaluations plus polishing steps, over all SLSQP runs.
 //
 // NLopt 2.7 pitfalls this header handles (each is a way to get a wrong "success" otherwise):
-//  - SLSQP can report success (XTOL/FTOL reached, even plain SUCCESS) at an infeasible point,
-//    and it returns the "best" point it saw, which is the least infeasible one when no point met
-//    the constraint tolerances. So its answer is never trusted: the constraints are evaluated
-//    again at the returned point, and kSuccess is reported only when
-//    max(|h|, max(-g, 0)) <= options.tolerances.feasibility at the point handed back.
-//  - Before certifying, the point is polished by a few Gauss-Newton steps of the projection on
-//    the constraints SLSQP left active (min-norm Newton step onto them plus the tangential
-//    residual): SLSQP judges progress by objective values, and |y - z|^2 is flat at the
-//    projection, so on its own it stops ~1e-7 (relative) from the projection and up to its
-//    constraint tolerance off the constraints. Polishing takes both to ~1e-12 and below; it
-//    gives up (keeping SLSQP's point) when the steps do not contract. polish_steps = 0 turns it
-//    off (raw SLSQP, e.g. for comparisons).
+//  - SLSQP can report success (XTOL/FTOL reached, even plain SUCCESS) at an infeasible point
+//    (from a far start: 140 off the constraints from 1e6 away), and it returns the "best" point
+//    it saw. So its answer is never trusted: the constraints are evaluated again at the
+//    returned point; a feasible point is certified as the projection only by the KKT test below
+//    (kSuccess), otherwise it is kInexact.
+//  - An infeasible answer is not the end: SLSQP runs again from it (a fresh quasi-Newton
+//    matrix; from far away each run gains orders of magnitude), or, when the violation is
+//    stationary there (a symmetric start such as the half-sphere from (0, 0, -2), or an empty
+//    set), from a point perturbed along the null space of the violated constraints' Jacobian
+//    (the `descent` hint first). At most Options::max_restarts further runs, sharing one
+//    max_evaluations budget; a stationary violation at the end is kInfeasible, anything else
+//    kNotConverged.
+//  - The objective is 0.5 |y - z|^2: its Hessian is the identity, SLSQP's initial quasi-Newton
+//    matrix, so the first step on linear constraints is the projection itself (|y - z|^2 made
+//    it aim at the reflection 2 z - y, and from far away SLSQP never recovered).
+//  - After each run the point is polished by Gauss-Newton steps of the projection on the
+//    constraints SLSQP left active (dropping those whose multiplier has the wrong sign): SLSQP
+//    judges progress by objective values, and |y - z|^2 is flat at the projection, so on its own
+//    it stops ~1e-7 (relative) from the projection and up to its constraint tolerance off the
+//    constraints. The last polishing step, computed at the returned point, is the KKT
+//    certificate: right multiplier signs and a step of at most optimality_tolerance (1 + |y| +
+//    |z - y|). polish_steps = 0 turns polishing off (raw SLSQP, e.g. for comparisons; its
+//    answers are then kInexact).
 //  - The C++ API reports most outcomes by throwing: nlopt::roundoff_limited (SLSQP's line
 //    search could not make progress; the point is often fine, so it is certified like a normal
-//    return), nlopt::forced_stop (our callbacks asked to stop), std::invalid_argument (e.g. more
-//    equalities than variables), std::runtime_error (generic NLOPT_FAILURE), std::bad_alloc.
-//    Everything is caught here and mapped to a RetractionStatus; nothing escapes Retract/Project.
+//    return), std::runtime_error (generic NLOPT_FAILURE, e.g. SLSQP's "more than 3n iterations
+//    in LSQ subproblem": the wrapper has stored SLSQP's point first, so it is treated like a
+//    return too), nlopt::forced_stop (our callbacks asked to stop), std::invalid_argument,
+//    std::bad_alloc. Everything is caught here and mapped to a RetractionStatus; nothing escapes
+//    Retract/Project.
 //  - NLopt rejects more equality constraints than variables: checked before NLopt is called
 //    (kRankDeficient, as eq. 5 cannot hold), so the error is ours and clear.
 //  - With maxeval unset NLopt has no evaluation limit and SLSQP on an empty set can loop for a
-//    very long time: maxeval is always set (to at least 1).
+//    very long time: maxeval is always set (to what is left of max_evaluations, at least 1).
 //  - A functor that fails (EvalStatus not kOk) inside a callback must stop NLopt, or SLSQP keeps
 //    going on garbage: the callback records the failure and throws nlopt::forced_stop (the C++
 //    wrapper turns that into force_stop and rethrows from optimize), mapped to
@@ -48,7 +62,7 @@
 //    Eigen matrices with g >= 0. The conversion (c = -g, grad c = -J_g) happens only here.
 //  - nlopt::opt stores a pointer to itself in each callback's data, so the optimizer object is
 //    built and used in place, never copied.
-// On any status other than kSuccess, *y is left untouched (the contract of cmc/retraction.hpp).
+// On any status other than kSuccess and kInexact, *y is left untouched (cmc/retraction.hpp).
 #pragma once
 
 #include <algorithm>
@@ -58,13 +72,18 @@
 #include <limits>
 #include <new>
 #include <stdexcept>
+#include <string>
 #include <vector>
+#ifdef CMC_PW_TRACE
+#include <cstdio>
+#endif
 
 #include <Eigen/Core>
 #include <nlopt.hpp>
 
 #include "cmc/functor.hpp"
 #include "cmc/internal/constraint_qr.hpp"
+#include "cmc/newton_projection.hpp"
 #include "cmc/retraction.hpp"
 #include "cmc/tangent_space.hpp"
 #include "cmc/tolerances.hpp"
@@ -99,12 +118,46 @@ class SlsqpProjection {
     // that takes ~15% more evaluations and ends farther from the projection: NLopt returns its
     // best feasible point, so from x it tends to stop early on the way towards the projection.
     bool start_at_frame_point = false;
+    // kSuccess needs the last polishing step (the Gauss-Newton projection step on the active
+    // constraints, with multipliers of the right sign) to be at most this times
+    // (1 + |y| + |z - y|); a feasible point that fails the test is kInexact. In (0, 1).
+    double optimality_tolerance = 1e-10;
+    // Further SLSQP runs when one stops short (infeasible, or feasible but not certified): from
+    // its answer, or from a perturbation of it where the violation is stationary (>= 0).
+    int max_restarts = 4;
   };
 
   SlsqpProjection() = default;
   explicit SlsqpProjection(const Options& options) : options_(options) {}
   const Options& options() const { return options_; }
   Options& mutable_options() { return options_; }
+
+  /// False (with the reason in *why) when the options cannot give a meaningful projection.
+  /// Drivers check this before a solve; Retract/Project do not.
+  bool IsValid(std::string* why = nullptr) const {
+    const auto fail = [&](const std::string& m) {
+      if (why != nullptr) *why = "SlsqpProjection: " + m;
+      return false;
+    };
+    std::string t;
+    if (!options_.tolerances.IsValid(&t)) return fail("tolerances: " + t);
+    if (options_.max_evaluations < 1)
+      return fail("max_evaluations must be at least 1 (is " +
+                  std::to_string(options_.max_evaluations) + ")");
+    if (!(options_.xtol_rel >= 0.0 && options_.xtol_rel < 1.0))
+      return fail("xtol_rel must be in [0, 1)");
+    if (!(options_.ftol_rel >= 0.0 && options_.ftol_rel < 1.0))
+      return fail("ftol_rel must be in [0, 1)");
+    if (!(options_.ftol_abs >= 0.0 && std::isfinite(options_.ftol_abs)))
+      return fail("ftol_abs must be finite and non-negative");
+    if (!(options_.constraint_tolerance < 1.0))
+      return fail("constraint_tolerance must be below 1 (<= 0: tolerances.feasibility)");
+    if (options_.polish_steps < 0) return fail("polish_steps must be non-negative");
+    if (!(options_.optimality_tolerance > 0.0 && options_.optimality_tolerance < 1.0))
+      return fail("optimality_tolerance must be in (0, 1)");
+    if (options_.max_restarts < 0) return fail("max_restarts must be non-negative");
+    return true;
+  }
 
   /// y = R_x(v): the nearest feasible point to x + v. SLSQP starts at x + v (or at the frame's
   /// point x with Options::start_at_frame_point, and also when the functors cannot be
@@ -115,10 +168,13 @@ class SlsqpProjection {
     return Solve(cmc, typename M::Point(at.x + v), &at, y);
   }
 
-  /// y = the nearest feasible point to z (SLSQP starts at z).
+  /// y = the nearest feasible point to z (SLSQP starts at z). `descent` (optional): the
+  /// direction to prefer when a run ends where the violation is stationary (a symmetric start);
+  /// drivers pass -grad f at x0.
   template <class M>
-  RetractionResult Project(const M& cmc, const typename M::Point& z, typename M::Point* y) const {
-    return Solve(cmc, z, static_cast<const typename M::Frame*>(nullptr), y);
+  RetractionResult Project(const M& cmc, const typename M::Point& z, typename M::Point* y,
+                           const typename M::Point* descent = nullptr) const {
+    return Solve(cmc, z, static_cast<const typename M::Frame*>(nullptr), y, descent);
   }
 
  private:
@@ -141,6 +197,7 @@ class SlsqpProjection {
   struct Problem {
     const M* cmc = nullptr;
     const typename M::Point* z = nullptr;
+    double inverse_scale = 1.0;  // the objective is 0.5 |y - z|^2 * inverse_scale
     int n = 0;
     Values<M> cache;
     bool have_values = false;     // cache.h, cache.g describe cache.x
@@ -185,8 +242,8 @@ class SlsqpProjection {
       throw nlopt::forced_stop();
     }
     const typename M::Point r = xm - *p->z;
-    if (grad != nullptr) Eigen::Map<Eigen::VectorXd>(grad, n) = 2.0 * r;
-    return r.squaredNorm();
+    if (grad != nullptr) Eigen::Map<Eigen::VectorXd>(grad, n) = p->inverse_scale * r;
+    return 0.5 * p->inverse_scale * r.squaredNorm();
   }
 
   // h(y) = 0 as NLopt's vector-valued equality c(y) = h(y).
@@ -209,9 +266,70 @@ class SlsqpProjection {
     if (grad != nullptr) RowMajorMap(grad, m, n) = -p->cache.J_g_x;
   }
 
+  // One SLSQP run from *y (in: the start, whose values and Jacobians are in problem->cache;
+  // out: NLopt's point) with at most `maxeval` objective evaluations. kSuccess: *y is a
+  // candidate to certify, whatever NLopt's result code said.
+  template <class M>
+  RetractionStatus RunSlsqp(Problem<M>* problem, int maxeval, std::vector<double>* y) const {
+    const Tolerances& tol = options_.tolerances;
+    const int nh = static_cast<int>(problem->cache.h.size());
+    const int ng = static_cast<int>(problem->cache.g.size());
+    try {
+      nlopt::opt opt(nlopt::LD_SLSQP, static_cast<unsigned>(problem->n));
+      opt.set_min_objective(&SlsqpProjection::Objective<M>, problem);
+      const double ctol =
+          options_.constraint_tolerance > 0.0 ? options_.constraint_tolerance : tol.feasibility;
+      if (nh > 0)
+        opt.add_equality_mconstraint(&SlsqpProjection::Equalities<M>, problem,
+                                     std::vector<double>(nh, ctol));
+      if (ng > 0)
+        opt.add_inequality_mconstraint(&SlsqpProjection::Inequalities<M>, problem,
+                                       std::vector<double>(ng, ctol));
+      opt.set_maxeval(std::max(1, maxeval));
+      opt.set_xtol_rel(options_.xtol_rel);
+      opt.set_ftol_rel(options_.ftol_rel);
+      opt.set_ftol_abs(options_.ftol_abs);
+      double f = 0.0;
+      try {
+        // Whatever the result code (SUCCESS, XTOL_REACHED, MAXEVAL_REACHED, ...), y is only a
+        // candidate: it is certified by the caller.
+        const nlopt::result code = opt.optimize(*y, f);
+#ifdef CMC_PW_TRACE
+        std::fprintf(stderr, "  nlopt code %d\n", int(code));
+#endif
+        (void)code;
+      } catch (const nlopt::roundoff_limited&) {
+#ifdef CMC_PW_TRACE
+        std::fprintf(stderr, "  nlopt roundoff\n");
+#endif
+        // The line search stalled; the point (stored before the throw) is often the answer.
+      } catch (const nlopt::forced_stop&) {
+        throw;
+      } catch (const std::invalid_argument&) {
+        throw;
+      } catch (const std::bad_alloc&) {
+        throw;
+      } catch (const std::runtime_error& e) {
+#ifdef CMC_PW_TRACE
+        std::fprintf(stderr, "  nlopt runtime %s\n", e.what());
+#endif
+        // Generic NLOPT_FAILURE (SLSQP's "more than 3n iterations in LSQ subproblem", ...):
+        // the wrapper stored SLSQP's point before throwing; it is judged like any other.
+      }
+    } catch (const nlopt::forced_stop&) {
+      return problem->eval_status != EvalStatus::kOk ? RetractionStatus::kEvaluationFailed
+                                                     : RetractionStatus::kSolverFailed;
+    } catch (...) {
+      return RetractionStatus::kSolverFailed;  // invalid_argument, bad_alloc, anything else
+    }
+    return RetractionStatus::kSuccess;
+  }
+
   template <class M>
   RetractionResult Solve(const M& cmc, const typename M::Point& z, const typename M::Frame* frame,
-                         typename M::Point* y_out) const {
+                         typename M::Point* y_out,
+                         const typename M::Point* descent = nullptr) const {
+    using Point = typename M::Point;
     const Tolerances& tol = options_.tolerances;
     RetractionResult result;
     result.violation = std::numeric_limits<double>::infinity();
@@ -251,12 +369,8 @@ class SlsqpProjection {
       typename M::InequalityValues gz;
       if (cmc.Evaluate(z, &hz, &gz) == EvalStatus::kOk) viol_z = M::Violation(hz, gz);
     }
-    problem.have_values = true;
-    problem.have_jacobians = true;
-    const typename M::Point start = problem.cache.x;
     const int n = problem.n;
     const int nh = static_cast<int>(problem.cache.h.size());
-    const int ng = static_cast<int>(problem.cache.g.size());
     result.violation = M::Violation(problem.cache.h, problem.cache.g);
     // NLopt would throw invalid_argument ("too many equality constraints"); eq. 5 cannot hold.
     if (nh > n) {
@@ -274,87 +388,185 @@ class SlsqpProjection {
       return result;
     }
 
-    std::vector<double> y(start.data(), start.data() + n);
-    bool usable = false;  // NLopt left a point worth certifying in y
-    RetractionStatus failure = RetractionStatus::kSolverFailed;
-    try {
-      nlopt::opt opt(nlopt::LD_SLSQP, static_cast<unsigned>(n));
-      opt.set_min_objective(&SlsqpProjection::Objective<M>, &problem);
-      const double ctol =
-          options_.constraint_tolerance > 0.0 ? options_.constraint_tolerance : tol.feasibility;
-      if (nh > 0)
-        opt.add_equality_mconstraint(&SlsqpProjection::Equalities<M>, &problem,
-                                     std::vector<double>(nh, ctol));
-      if (ng > 0)
-        opt.add_inequality_mconstraint(&SlsqpProjection::Inequalities<M>, &problem,
-                                       std::vector<double>(ng, ctol));
-      opt.set_maxeval(std::max(1, options_.max_evaluations));
-      opt.set_xtol_rel(options_.xtol_rel);
-      opt.set_ftol_rel(options_.ftol_rel);
-      opt.set_ftol_abs(options_.ftol_abs);
-      double f = 0.0;
-      try {
-        // Whatever the result code (SUCCESS, XTOL_REACHED, MAXEVAL_REACHED, ...), y is only a
-        // candidate: it is certified below.
-        opt.optimize(y, f);
-        usable = true;
-      } catch (const nlopt::roundoff_limited&) {
-        usable = true;  // the line search stalled; the point is often the answer: certify it
+    const int budget = std::max(1, options_.max_evaluations);
+    Values<M> start = problem.cache;
+    Values<M> feasible;  // the last feasible, uncertified answer
+    bool have_feasible = false;
+    double feasible_violation = 0.0;
+    int polishing = 0;  // polishing steps, over all runs
+    int perturbations = 0;
+    RetractionStatus failure = RetractionStatus::kNotConverged;
+    for (int run = 0; run <= options_.max_restarts; ++run) {
+      const int left = budget - problem.evaluations;
+      if (left <= 0) break;
+      problem.cache = start;
+      problem.inverse_scale = 1.0 / DistanceScale<M>(z, start);
+      problem.have_values = true;
+      problem.have_jacobians = true;
+      std::vector<double> y(start.x.data(), start.x.data() + n);
+      const RetractionStatus ran = RunSlsqp(&problem, left, &y);
+      result.iterations = problem.evaluations + polishing;
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "run %d: status %s\n", run, ToString(ran));
+#endif
+      if (ran != RetractionStatus::kSuccess) {
+        failure = ran;
+        break;
       }
-    } catch (const nlopt::forced_stop&) {
-      if (problem.eval_status != EvalStatus::kOk) {
-        failure = RetractionStatus::kEvaluationFailed;
+      Values<M> s;
+      s.x = Eigen::Map<const Eigen::VectorXd>(y.data(), n);
+      if (!s.x.allFinite()) {
+        failure = RetractionStatus::kSolverFailed;
+        break;
+      }
+      bool certified = false;
+      double viol = std::numeric_limits<double>::infinity();
+      const bool have_jacobians =
+          cmc.EvaluateJacobians(s.x, &s.h, &s.g, &s.J_h_x, &s.J_g_x) == EvalStatus::kOk;
+      if (have_jacobians) {
+        viol = M::Violation(s.h, s.g);
+        certified = Polish(cmc, z, &s, &viol, &polishing);
+      } else if (cmc.Evaluate(s.x, &s.h, &s.g) == EvalStatus::kOk) {
+        // Values but no finite Jacobian at SLSQP's point (its line search only needed values):
+        // judged without polishing, and never certified (no KKT test without gradients).
+        viol = M::Violation(s.h, s.g);
       } else {
-        failure = RetractionStatus::kSolverFailed;  // non-finite point from SLSQP
+        failure = RetractionStatus::kEvaluationFailed;
+        break;
       }
-    } catch (const std::bad_alloc&) {
-      failure = RetractionStatus::kSolverFailed;
-    } catch (const std::invalid_argument&) {
-      failure = RetractionStatus::kSolverFailed;
-    } catch (const std::exception&) {
-      // Generic NLOPT_FAILURE (SLSQP's "inequality constraints incompatible", "more than 3n
-      // iterations in LSQ subproblem", ...): the point may be anything, so it is not certified.
-      failure = RetractionStatus::kSolverFailed;
-    } catch (...) {
-      failure = RetractionStatus::kSolverFailed;
+      result.iterations = problem.evaluations + polishing;
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "run %d: start viol %g -> %g certified %d evals %d |y| %g\n", run, M::Violation(start.h, start.g), viol, int(certified), problem.evaluations, s.x.norm());
+#endif
+      if (viol <= tol.feasibility) {
+        if (certified) {
+          *y_out = s.x;
+          result.violation = viol;
+          result.status = RetractionStatus::kSuccess;
+          return result;
+        }
+        // Feasible but not certified: SLSQP again from there, with a fresh quasi-Newton matrix.
+        feasible = s;
+        feasible_violation = viol;
+        have_feasible = true;
+        if (!have_jacobians) break;
+        start = s;
+        continue;
+      }
+      result.violation = viol;
+      if (!have_jacobians) {
+        failure = RetractionStatus::kEvaluationFailed;
+        break;
+      }
+      const internal::ViolatedRows<M> v(s.h, s.g, s.J_h_x, s.J_g_x, n);
+      const internal::ViolatedRows<M> v0(start.h, start.g, start.J_h_x, start.J_g_x, n);
+      // Stationary violation above the tolerance: a local minimum (the set looks empty) or a
+      // saddle (a symmetric start). Step off along the null space of J_V and run again.
+      if (v.Stationary(s.x.norm(), kStationary) || !(v.theta() < v0.theta())) {
+        const bool stationary = v.Stationary(s.x.norm(), kStationary);
+        failure = stationary ? RetractionStatus::kInfeasible : RetractionStatus::kNotConverged;
+        const internal::ViolationNullSpace<M> null(v);
+        bool moved = false;
+        for (int attempt = 0; stationary && !null.empty() && !moved &&
+                              attempt < null.kCandidates;
+             ++attempt) {
+          Point p;
+          if (!null.Direction((perturbations + attempt) % null.kCandidates, descent, &p))
+            continue;
+          Values<M> t;
+          t.x = s.x + (kPerturbation * (1.0 + s.x.norm())) * p;
+          if (cmc.EvaluateJacobians(t.x, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk)
+            continue;
+          start = t;
+          moved = true;
+        }
+        if (moved) {
+          ++perturbations;
+          continue;
+        }
+        if (stationary) break;  // nothing to perturb along: J_V has full column rank
+        // No progress where theta is not stationary (from far away SLSQP's line search gives
+        // up at once, or it returns its start): Gauss-Newton steps towards the constraints,
+        // then SLSQP again from there.
+        if (Restore(cmc, &s, &polishing)) {
+          result.iterations = problem.evaluations + polishing;
+          start = s;
+          continue;
+        }
+      } else {
+        failure = RetractionStatus::kNotConverged;
+      }
+      start = s;  // progress (or no stationary point yet): run again from SLSQP's answer
     }
-    result.iterations = problem.evaluations;
-    if (!usable) {
-      result.status = failure;
+    if (have_feasible) {
+      *y_out = feasible.x;
+      result.violation = feasible_violation;
+      result.status = RetractionStatus::kInexact;
       return result;
     }
-
-    // Certify (after polishing) the point NLopt returned; never trust its status.
-    Values<M> s;
-    s.x = Eigen::Map<const Eigen::VectorXd>(y.data(), n);
-    if (!s.x.allFinite()) {
-      result.status = RetractionStatus::kSolverFailed;
-      return result;
-    }
-    RetractionStatus polish = RetractionStatus::kSuccess;
-    double viol = std::numeric_limits<double>::infinity();
-    if (cmc.EvaluateJacobians(s.x, &s.h, &s.g, &s.J_h_x, &s.J_g_x) == EvalStatus::kOk) {
-      viol = M::Violation(s.h, s.g);
-      polish = Polish(cmc, z, &s, &viol, &result.iterations);
-    } else if (cmc.Evaluate(s.x, &s.h, &s.g) == EvalStatus::kOk) {
-      // Values but no finite Jacobian at SLSQP's point (its line search only needed values):
-      // certify without polishing.
-      viol = M::Violation(s.h, s.g);
-      polish = RetractionStatus::kEvaluationFailed;
-    } else {
-      result.status = RetractionStatus::kEvaluationFailed;
-      return result;
-    }
-    result.violation = viol;
-    if (viol <= tol.feasibility) {
-      *y_out = s.x;
-      result.status = RetractionStatus::kSuccess;
-      return result;
-    }
-    // Not certifiable: NLopt stopped (converged, gave up or hit maxeval) off the constraints.
-    result.status = polish != RetractionStatus::kSuccess ? polish : RetractionStatus::kNotConverged;
+    result.status = failure;
     return result;
   }
+
+  // The objective's scale for a run from `start`: the distance to z, or to the constraints to
+  // first order (|c_i| / |grad c_i|), whichever is larger, and at least 1. SLSQP's subproblem
+  // loses its accuracy when the objective's gradient dwarfs the constraints' (from 1e6 away it
+  // stopped 140 off a triangle), and its line search gives up at a far start where the
+  // unscaled gradient is zero; with the objective divided by this, the first step is the same
+  // projection step and both stay O(1).
+  template <class M>
+  static double DistanceScale(const typename M::Point& z, const Values<M>& start) {
+    double scale = std::max(1.0, (z - start.x).norm());
+    for (int i = 0; i < start.h.size(); ++i) {
+      if constexpr (M::kNumEqualities != 0) {
+        const double norm = start.J_h_x.row(i).norm();
+        if (norm > 0.0) scale = std::max(scale, std::abs(start.h[i]) / norm);
+      }
+    }
+    for (int i = 0; i < start.g.size(); ++i) {
+      if constexpr (M::kNumInequalities != 0) {
+        const double norm = start.J_g_x.row(i).norm();
+        if (norm > 0.0 && start.g[i] < 0.0) scale = std::max(scale, -start.g[i] / norm);
+      }
+    }
+    return scale;
+  }
+
+  // Gauss-Newton steps on the violation theta (internal::ViolatedRows), with backtracking,
+  // until y is feasible, a step fails, or kMaxRestorationSteps; each step counts as an
+  // iteration. True when theta decreased.
+  template <class M>
+  bool Restore(const M& cmc, Values<M>* s, int* iterations) const {
+    const int n = static_cast<int>(s->x.size());
+    const double theta_start = internal::ViolationTheta(s->h, s->g);
+    for (int k = 0; k < kMaxRestorationSteps; ++k) {
+      if (M::Violation(s->h, s->g) <= options_.tolerances.feasibility) break;
+      const internal::ViolatedRows<M> v(s->h, s->g, s->J_h_x, s->J_g_x, n);
+      const typename M::Point step = v.LevenbergMarquardtStep(1e-10);
+      if (!step.allFinite()) break;
+      const double theta0 = v.theta();
+      Values<M> t;
+      bool accepted = false;
+      double alpha = 1.0;
+      for (int b = 0; b <= 30 && !accepted; ++b, alpha *= 0.5) {
+        t.x = s->x + alpha * step;
+        accepted = cmc.Evaluate(t.x, &t.h, &t.g) == EvalStatus::kOk &&
+                   internal::ViolationTheta(t.h, t.g) <= (1.0 - 1e-4 * alpha) * theta0;
+      }
+      if (!accepted) break;
+      ++*iterations;
+      if (cmc.EvaluateJacobians(t.x, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) break;
+      *s = t;
+    }
+    return internal::ViolationTheta(s->h, s->g) < theta_start;
+  }
+  static constexpr int kMaxRestorationSteps = 100;
+
+  // theta is stationary (internal::ViolatedRows) below this; perturbations move by this times
+  // (1 + |y|). SLSQP does not converge to a stationary violation as tightly as the Newton
+  // policy's restoration, hence a looser test.
+  static constexpr double kStationary = 1e-5;
+  static constexpr double kPerturbation = 1e-3;
 
   // Polishing, after NLopt. SLSQP decides convergence from objective values in its line search,
   // and |y - z|^2 is flat to second order at the projection, so SLSQP's point is stationary
@@ -367,17 +579,19 @@ class SlsqpProjection {
   // i.e. a min-norm Newton step onto the constraints plus the projection of the residual onto
   // their tangent space. It uses gradients, not objective differences, so it reaches round-off;
   // it is Gauss-Newton (no constraint curvature), linear with rate ~ curvature * |y - z|. SLSQP
-  // keeps the work it is good at: finding the active set from any start. A step is taken only
-  // while its multipliers have the sign of a projection (else SLSQP's active set is not the
-  // projection's and the step would pin a constraint the projection leaves), it keeps the other
-  // inequalities feasible, and it does not increase the violation beyond the polishing target;
-  // an iterate is kept only if the step from it is at most 0.9 times the previous one (the
-  // step length estimates the remaining error; Gauss-Newton diverges once |y - z| exceeds the
-  // radius of curvature, and then SLSQP's own point is the one returned). Returns kRankDeficient / kEvaluationFailed when a step cannot be computed at an infeasible
-  // point, kSuccess otherwise (whether or not the point became feasible).
+  // keeps the work it is good at: finding the active set from any start. An inequality in A
+  // that is satisfied but whose multiplier has the wrong sign (the projection would leave it)
+  // is dropped from A, one at a time (an active-set step); a violated one with the wrong sign
+  // means SLSQP's active set is not the projection's, and the step only restores feasibility.
+  // A step keeps the other inequalities feasible and does not increase the violation beyond
+  // the polishing target; an iterate is kept only if the step from it is at most 0.9 times the
+  // previous one (the step length estimates the remaining error; Gauss-Newton diverges once
+  // |y - z| exceeds the radius of curvature, and then SLSQP's own point is the one returned).
+  // Returns true when the step computed at the returned point certifies it: right signs and at
+  // most optimality_tolerance (1 + |y| + |z - y|).
   template <class M>
-  RetractionStatus Polish(const M& cmc, const typename M::Point& z, Values<M>* s, double* viol,
-                          int* iterations) const {
+  bool Polish(const M& cmc, const typename M::Point& z, Values<M>* s, double* viol,
+              int* iterations) const {
     using Point = typename M::Point;
     using Qr = internal::ConstraintQrFor<M>;
     constexpr int NG = M::kNumInequalities;
@@ -389,83 +603,128 @@ class SlsqpProjection {
     const double target = 1e-3 * tol.feasibility;
     Values<M> best = *s;  // the last iterate whose step proved to contract
     double best_viol = *viol;
+    bool best_certified = false;
     double previous_step = std::numeric_limits<double>::infinity();
-    RetractionStatus status = RetractionStatus::kSuccess;
     for (int k = 0; k <= options_.polish_steps; ++k) {
       // Constraints SLSQP left active (and the violated ones), in index order.
       FlagList<NG> in_rows(ng);
-      int nr = 0;
       for (int i = 0; i < ng; ++i) {
         bool active = false;
         if constexpr (NG != 0) {
           active = s->g[i] <= tol.active * std::max(1.0, s->J_g_x.row(i).norm());
         }
         in_rows[i] = active;
-        nr += active ? 1 : 0;
       }
-      // (Sized exactly rather than with head(): Eigen asserts on head() of a max-size-0 vector.)
-      IndexList<NG> rows(nr);
-      for (int i = 0, j = 0; i < ng; ++i)
-        if (in_rows[i]) rows[j++] = i;
-      const typename Qr::Stack A = internal::StackGradients<M>(s->J_h_x, s->J_g_x, rows);
-      Qr qr;
-      qr.Compute(A, tol.rank);
-      if (!qr.full_rank()) {
-        if (*viol > tol.feasibility) status = RetractionStatus::kRankDeficient;
-        break;
-      }
-      typename Qr::Coeffs rhs(nh + nr);
-      rhs.head(nh) = -s->h;
-      for (int j = 0; j < nr; ++j) rhs[nh + j] = -s->g[rows[j]];
-      const Point d_p = qr.MinNormSolve(rhs);
-      const Point r = z - s->x - d_p;
-      // z - (y + d) = A c: c are the multipliers of the step (c = -lambda for inequalities).
-      const typename Qr::Coeffs c = qr.LeastSquares(r);
+      Point d;
       bool signs_ok = true;
-      // (A plain loop: Eigen's vectorized maxCoeff on a max-size-1 vector draws a spurious
-      // -Warray-bounds from GCC 12.)
-      double cmax = 0.0;
-      for (int j = 0; j < nh + nr; ++j) cmax = std::max(cmax, std::abs(c[j]));
-      const double cscale = 1e-8 * (1.0 + cmax);
-      for (int j = 0; j < nr; ++j) signs_ok = signs_ok && c[nh + j] <= cscale;
-      // Wrong signs: SLSQP's active set is not the projection's; only restore feasibility.
-      if (!signs_ok && *viol <= tol.feasibility) break;
-      const Point d = signs_ok ? Point(d_p + r - A.lazyProduct(c)) : d_p;
-      const double step = d.norm();
-      if (!std::isfinite(step)) {
-        if (*viol > tol.feasibility) status = RetractionStatus::kRankDeficient;
+      bool computed = false;
+      // An active-set pass on the linearization at y: a row whose multiplier has the wrong
+      // sign leaves A (the projection leaves that boundary), a row the step would cross joins
+      // it (SLSQP's point can be ~1e-10 |z - y| off a vertex, outside the active band). Each
+      // change is one row; 2 ng + 1 passes bound it.
+      for (int pass = 0; pass <= 2 * ng; ++pass) {
+        int nr = 0;
+        for (int i = 0; i < ng; ++i) nr += in_rows[i] ? 1 : 0;
+        // (Sized exactly rather than with head(): Eigen asserts on head() of a max-size-0
+        // vector.)
+        IndexList<NG> rows(nr);
+        for (int i = 0, j = 0; i < ng; ++i)
+          if (in_rows[i]) rows[j++] = i;
+        const typename Qr::Stack A = internal::StackGradients<M>(s->J_h_x, s->J_g_x, rows);
+        Qr qr;
+        qr.Compute(A, tol.rank);
+        if (!qr.full_rank()) break;
+        typename Qr::Coeffs rhs(nh + nr);
+        rhs.head(nh) = -s->h;
+        for (int j = 0; j < nr; ++j) rhs[nh + j] = -s->g[rows[j]];
+        const Point d_p = qr.MinNormSolve(rhs);
+        const Point r = z - s->x - d_p;
+        // z - (y + d) = A c: c are the multipliers of the step (c = -lambda for inequalities).
+        const typename Qr::Coeffs c = qr.LeastSquares(r);
+        // (A plain loop: Eigen's vectorized maxCoeff on a max-size-1 vector draws a spurious
+        // -Warray-bounds from GCC 12.)
+        double cmax = 0.0;
+        for (int j = 0; j < nh + nr; ++j) cmax = std::max(cmax, std::abs(c[j]));
+        const double cscale = 1e-8 * (1.0 + cmax);
+        int worst = -1;
+        signs_ok = true;
+        for (int j = 0; j < nr; ++j) {
+          if (c[nh + j] <= cscale) continue;
+          signs_ok = false;
+          if (s->g[rows[j]] >= 0.0 && (worst < 0 || c[nh + j] > c[nh + worst])) worst = j;
+        }
+        if (worst >= 0) {
+          in_rows[rows[worst]] = false;
+          continue;
+        }
+        d = signs_ok ? Point(d_p + r - A.lazyProduct(c)) : d_p;
+        computed = true;
+        if constexpr (NG != 0) {
+          // The first row the step crosses (ratio test), not the most violated one.
+          int blocking = -1;
+          double first = std::numeric_limits<double>::infinity();
+          for (int i = 0; i < ng; ++i) {
+            if (in_rows[i]) continue;
+            const double rate = s->J_g_x.row(i).dot(d);
+            if (!(s->g[i] + rate < -target) || !(rate < 0.0)) continue;
+            const double alpha = std::max(s->g[i], 0.0) / -rate;
+            if (alpha < first) {
+              first = alpha;
+              blocking = i;
+            }
+          }
+          if (blocking >= 0 && nh + nr < static_cast<int>(s->x.size())) {
+            in_rows[blocking] = true;
+            computed = false;
+            continue;
+          }
+        }
         break;
       }
+      if (!computed) break;
+      // Wrong signs on a violated row: SLSQP's active set is not the projection's; only
+      // restore feasibility (and stop once feasible).
+      if (!signs_ok && *viol <= tol.feasibility) {
+        best = *s;
+        best_viol = *viol;
+        best_certified = false;
+        break;
+      }
+      const double step = d.norm();
+      if (!std::isfinite(step)) break;
       // The step length estimates the distance to the projection: the iterate is kept only when
       // it shrank (Gauss-Newton diverges when |y - z| exceeds the radius of curvature; then
       // SLSQP's point is the better one).
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "  polish k %d step %g viol %g signs %d\n", k, step, *viol, int(signs_ok));
+#endif
       if (k > 0 && !(step <= 0.9 * previous_step)) break;
       best = *s;
       best_viol = *viol;
+      best_certified = signs_ok && *viol <= tol.feasibility &&
+                       step <= options_.optimality_tolerance *
+                                   (1.0 + s->x.norm() + (z - s->x).norm());
       previous_step = step;
       if (k == options_.polish_steps) break;
+      if (best_certified && step <= 1e-15 * (1.0 + s->x.norm())) break;  // at round-off
       Values<M> t;
       t.x = s->x + d;
       ++*iterations;
-      if (cmc.EvaluateJacobians(t.x, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) {
-        if (*viol > tol.feasibility) status = RetractionStatus::kEvaluationFailed;
-        break;
-      }
+      if (cmc.EvaluateJacobians(t.x, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) break;
       const double tv = M::Violation(t.h, t.g);
       bool others_ok = true;
       for (int i = 0; i < ng; ++i) others_ok = others_ok && (in_rows[i] || t.g[i] >= -target);
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "  polish k %d trial viol %g others %d\n", k, tv, int(others_ok));
+      for (int i = 0; i < ng; ++i) std::fprintf(stderr, "    g[%d] = %g -> %g in %d\n", i, s->g[i], t.g[i], int(in_rows[i]));
+#endif
       if (!others_ok || !(tv <= std::max(*viol, target))) break;
       *s = t;
       *viol = tv;
-      if (step <= 1e-15 * (1.0 + s->x.norm())) {  // converged: a round-off step cannot hurt
-        best = *s;
-        best_viol = *viol;
-        break;
-      }
     }
     *s = best;
     *viol = best_viol;
-    return status;
+    return best_certified;
   }
 
   Options options_;

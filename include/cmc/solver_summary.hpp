@@ -7,7 +7,9 @@
 //   if (summary.IsSolutionUsable()) use(x);   // x is feasible whenever this is true
 #pragma once
 
+#include <cmath>
 #include <cstdio>
+#include <limits>
 #include <string>
 
 #include "cmc/small_vector.hpp"
@@ -16,14 +18,22 @@ namespace cmc {
 
 enum class TerminationType {
   kConvergence,        // stationarity: |Proj_Omega(-B^T grad f)| <= gradient_tolerance (eq. 10)
-  kFunctionTolerance,  // an accepted step changed f by <= function_tolerance * max(1, |f|), or
-                       // (trust-region drivers) moved x by <= step_tolerance * (1 + |x|), or,
-                       // near stationarity, the decrease a step needs (GD: its Armijo term;
-                       // trust region: the model's prediction) is at the round-off level of f
+                       // on the cone of the active, non-degenerate inequalities
+  kFunctionTolerance,  // no longer improving (not a stationarity test): an accepted step
+                       // changed f by <= function_tolerance * |f|, or (trust-region
+                       // drivers) moved x by <= step_tolerance * (1 + |x|), or the decrease
+                       // that the last trial step promised was measured to be at the
+                       // round-off level of f (GD: after a rejected trial whose first-order
+                       // decrease alpha |theta|^2 was below it; trust region: when both the
+                       // model's prediction and the best decrease along the projected
+                       // gradient, |theta|^4 / (2 theta^T A theta), are below it)
   kMaxIterations,      // the iteration cap was reached (GD: accepted steps; trust-region
                        // drivers: accepted and rejected steps together)
   kLineSearchFailed,   // no step gave sufficient decrease with a successful retraction
                        // within the allowed step reductions; x is the last feasible iterate
+  kDegenerate,         // as kLineSearchFailed, at a point where the active constraints are
+                       // dependent or tangent to M (LICQ fails): the cone may not describe the
+                       // feasible directions, so x may or may not be stationary
   kInfeasibleStart,    // x0 is infeasible and its projection onto M failed; x is unchanged
   kEvaluationFailed,   // the cost or a constraint returned false or NaN/Inf at an iterate
   kRankDeficient,      // the equality Jacobian is rank-deficient at an iterate (eq. 5)
@@ -38,6 +48,7 @@ inline const char* ToString(TerminationType t) {
     case TerminationType::kFunctionTolerance: return "FUNCTION_TOLERANCE";
     case TerminationType::kMaxIterations: return "MAX_ITERATIONS";
     case TerminationType::kLineSearchFailed: return "LINE_SEARCH_FAILED";
+    case TerminationType::kDegenerate: return "DEGENERATE_ACTIVE_SET";
     case TerminationType::kInfeasibleStart: return "INFEASIBLE_START";
     case TerminationType::kEvaluationFailed: return "EVALUATION_FAILED";
     case TerminationType::kRankDeficient: return "RANK_DEFICIENT";
@@ -55,7 +66,8 @@ struct IterationSummary {
   double cost_change = 0.0;        // previous cost - this cost (0 at iteration 0)
   double gradient_norm = 0.0;      // |Proj_Omega(-B^T grad f)| at this iterate
   double step_norm = 0.0;          // |B theta| of the accepted step (ambient)
-  double step_size = 0.0;          // line-search step (GD) or damping / radius (LM)
+  double step_size = 0.0;          // GD: the line-search step alpha; trust-region drivers: the
+                                   // damping lambda after the step
   int num_active = 0;              // active inequalities at this iterate
   double max_violation = 0.0;      // constraint violation at this iterate
   int retraction_iterations = 0;   // inner iterations spent on this step's retractions
@@ -67,28 +79,32 @@ struct Summary {
   std::string message;                // what went wrong (failures only; empty otherwise)
   const char* solver = "";            // the driver's name (a string literal)
   int iterations = 0;                 // accepted steps
-  double initial_cost = 0.0;          // at the feasible start
-  double final_cost = 0.0;
-  double gradient_norm = 0.0;         // stationarity measure at the final point
+  int rejected_steps = 0;             // trial steps that were not taken (trust-region drivers)
+  // Values that were never computed (a solve that stopped before the feasible start) are NaN.
+  double initial_cost = kNotComputed;   // at the feasible start
+  double final_cost = kNotComputed;
+  double gradient_norm = kNotComputed;  // stationarity measure at the final point
   // Active inequalities at the final point (global indices). Up to 32 are kept inside the
   // Summary, so that a solve on fixed-size CMCs makes no heap allocation.
   SmallVector<int, 32> active_set;
   int tangent_dimension = 0;
-  double start_violation = 0.0;       // of x0 as given
-  bool start_projected = false;       // x0 was projected onto M first
-  double max_violation = 0.0;         // over the feasible start and every accepted iterate
+  double start_violation = kNotComputed;  // of x0 as given
+  bool start_projected = false;           // x0 was projected onto M first
+  int projection_iterations = 0;          // of that projection
+  double max_violation = kNotComputed;    // over the feasible start and every accepted iterate
   int cost_evaluations = 0;
   int gradient_evaluations = 0;
   int retractions = 0;
   int failed_retractions = 0;
+  int inexact_retractions = 0;        // feasible, but the projection did not settle
   double projection_time_s = 0.0;     // feasible start
   double total_time_s = 0.0;          // everything, the feasible start included
 
-  /// A stationary or no-longer-improving feasible point.
-  bool converged() const {
-    return termination == TerminationType::kConvergence ||
-           termination == TerminationType::kFunctionTolerance;
-  }
+  static constexpr double kNotComputed = std::numeric_limits<double>::quiet_NaN();
+
+  /// A stationarity test passed (kConvergence). A stall (kFunctionTolerance) is not
+  /// convergence: check IsSolutionUsable() and gradient_norm.
+  bool converged() const { return termination == TerminationType::kConvergence; }
 
   /// x holds a feasible point (the best one found) whenever this is true.
   bool IsSolutionUsable() const {
@@ -97,13 +113,20 @@ struct Summary {
   }
 
   std::string BriefReport() const {
-    char buf[256];
+    char buf[320];
+    if (!std::isfinite(initial_cost)) {  // stopped before the feasible start was evaluated
+      std::snprintf(buf, sizeof buf, "%s: %s, %s, %.3g s", solver, ToString(termination),
+                    message.empty() ? "no iterate" : message.c_str(), total_time_s);
+      return buf;
+    }
     std::snprintf(buf, sizeof buf,
-                  "%s: %s, %d iterations, cost %.9g -> %.9g, |grad| %.3g, %zu active, max "
-                  "violation %.2g, %.3g s",
-                  solver, ToString(termination), iterations, initial_cost, final_cost,
-                  gradient_norm, active_set.size(), max_violation, total_time_s);
-    return buf;
+                  "%s: %s, %d iterations (%d rejected steps), cost %.9g -> %.9g, |grad| %.3g, "
+                  "%zu active, max violation %.2g, %.3g s",
+                  solver, ToString(termination), iterations, rejected_steps, initial_cost,
+                  final_cost, gradient_norm, active_set.size(), max_violation, total_time_s);
+    std::string out = buf;
+    if (!message.empty()) out += " (" + message + ")";
+    return out;
   }
 
   std::string FullReport() const {
@@ -116,24 +139,37 @@ struct Summary {
       out += buf;
       out += '\n';
     };
+    auto value = [&](const char* name, const char* fmt, double v) {
+      if (std::isnan(v)) {
+        line(name, "%s", "(not computed)");
+      } else {
+        line(name, fmt, v);
+      }
+    };
     line("solver", "%s", solver);
     line("termination", "%s", ToString(termination));
     if (!message.empty()) line("message", "%s", message.c_str());
     line("tangent dimension", "%d", tangent_dimension);
     line("iterations", "%d", iterations);
-    line("initial cost", "%.12g", initial_cost);
-    line("final cost", "%.12g", final_cost);
-    line("stationarity |grad|", "%.6g", gradient_norm);
-    std::string act;
-    for (int i : active_set) act += std::to_string(i) + " ";
-    line("active set", "%s", act.empty() ? "(none)" : act.c_str());
-    line("start violation", "%.3g", start_violation);
+    line("rejected steps", "%d", rejected_steps);
+    value("initial cost", "%.12g", initial_cost);
+    value("final cost", "%.12g", final_cost);
+    value("stationarity |grad|", "%.6g", gradient_norm);
+    std::string act = std::to_string(active_set.size());
+    if (!active_set.empty()) {
+      act += ":";
+      for (int i : active_set) act += " " + std::to_string(i);
+    }
+    line("active set", "%s", act.c_str());
+    value("start violation", "%.3g", start_violation);
     line("start projected", "%s", start_projected ? "yes" : "no");
-    line("max violation", "%.3g", max_violation);
+    if (start_projected) line("projection iterations", "%d", projection_iterations);
+    value("max violation", "%.3g", max_violation);
     line("cost evaluations", "%d", cost_evaluations);
     line("gradient evaluations", "%d", gradient_evaluations);
     line("retractions", "%d", retractions);
     line("failed retractions", "%d", failed_retractions);
+    line("inexact retractions", "%d", inexact_retractions);
     line("feasible start time s", "%.6f", projection_time_s);
     line("total time s", "%.6f", total_time_s);
     return out;

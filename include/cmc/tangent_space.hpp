@@ -10,9 +10,12 @@
 //
 // How B is built: a Householder QR of grad h (N x nh); B is Q's last N - nh columns, an
 // orthonormal basis of the null space of dh that does not depend on the active set (B = I
-// without equalities). The cone rows come out of the same reflections (K^T = last rows of
-// Q^T grad g_active), and eq. 5 is checked on the diagonals of R and of a QR of K^T: a gradient
-// is dependent when its part orthogonal to the ones before it is below Tolerances::rank.
+// without equalities). Every inequality row in tangent coordinates, T_i = grad g_i^T B, comes
+// out of the same reflections; the active test, the cone rows (K = T_active) and the
+// drivers' step rows all use T, so that they agree (cmc/tolerances.hpp states the tests).
+// An active row with a tiny T_i (its boundary tangent to M) is "degenerate": it stays out of
+// the cone. eq. 5 is checked on the diagonals of R and of a QR of K^T: a gradient is dependent
+// when its part orthogonal to the ones before it is below Tolerances::rank.
 #pragma once
 
 #include <cmath>
@@ -30,7 +33,8 @@ namespace cmc {
 enum class FrameStatus {
   kOk,                     // basis and cone are valid
   kActiveRankDeficient,    // basis valid; active inequality gradients are dependent on the
-                           // rest (eq. 5 fails): the cone is still exact, multipliers are not unique
+                           // rest, or tangent to M (eq. 5 fails, LICQ does not hold): the cone
+                           // of the non-degenerate rows is valid, multipliers are not unique
   kEqualityRankDeficient,  // grad h is rank-deficient (eq. 5 fails): no basis
   kEvaluationFailed,       // a functor returned false or NaN/Inf
 };
@@ -38,7 +42,8 @@ enum class FrameStatus {
 inline const char* ToString(FrameStatus s) {
   switch (s) {
     case FrameStatus::kOk: return "ok";
-    case FrameStatus::kActiveRankDeficient: return "active constraint gradients are dependent";
+    case FrameStatus::kActiveRankDeficient:
+      return "active constraint gradients are dependent or tangent to M (LICQ fails)";
     case FrameStatus::kEqualityRankDeficient: return "equality Jacobian is rank-deficient";
     case FrameStatus::kEvaluationFailed: return "constraint evaluation failed";
   }
@@ -63,8 +68,11 @@ struct TangentSpace {
   Matrix<NH, N> J_h_x;
   Matrix<NG, N> J_g_x;
   Matrix<N, n> basis;                 // B, orthonormal, columns span null(J_h_x)
-  IndexList<NG> active;               // indices i with g_i active, increasing
-  BoundedRowsMatrix<NG, n> cone;      // K = J_g_x(active, :) * B
+  Matrix<NG, n> tangent_rows;         // T = J_g_x * B: every inequality in tangent coordinates
+  Vector<NG> gradient_norms;          // |grad g_i|
+  IndexList<NG> active;               // active, non-degenerate inequalities, increasing: the cone
+  IndexList<NG> degenerate;           // active inequalities tangent to M (Tolerances::degenerate)
+  BoundedRowsMatrix<NG, n> cone;      // K = T(active, :)
   // Warm start of the cone QP: which of `active` had a positive multiplier last time.
   FlagList<NG> cone_working_set;
   // Multipliers of the last cone projection (one per entry of `active`, >= 0) and the
@@ -76,6 +84,10 @@ struct TangentSpace {
 };
 
 namespace internal {
+
+// The step QP keeps an inactive inequality's linearization only when its boundary meets M at
+// an angle whose sine is at least this (about 6 degrees); see Cmc::InequalityRows.
+inline constexpr double kMinStepRowSine = 0.1;
 
 template <class M>
 using ConstraintQrFor =
@@ -99,23 +111,73 @@ typename ConstraintQrFor<M>::Stack StackGradients(const typename M::EqualityJaco
 
 }  // namespace internal
 
-/// Fills *ts at x: constraint values and Jacobians (AD), active set, basis, cone.
+/// Fills *ts at x: constraint values and Jacobians (AD), basis, tangential inequality rows,
+/// active set, cone.
 template <class M>
 FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const Tolerances& tol,
                                 TangentSpace<M>* ts) {
   ts->x = x;
   if (cmc.EvaluateJacobians(x, &ts->h, &ts->g, &ts->J_h_x, &ts->J_g_x) != EvalStatus::kOk) {
     ts->active.resize(0);
+    ts->degenerate.resize(0);
     ts->status = FrameStatus::kEvaluationFailed;
     return ts->status;
   }
   const int ng = static_cast<int>(ts->g.size());
-  int na = 0;
-  IndexList<M::kNumInequalities> active(ng);
+  const int nh = static_cast<int>(ts->h.size());
+  const int N = static_cast<int>(x.size());
+  if (nh > N) {
+    ts->active.resize(0);
+    ts->degenerate.resize(0);
+    return ts->status = FrameStatus::kEqualityRankDeficient;
+  }
+  const int n = N - nh;
+  // 1. Q R = grad h. B is Q's last n columns; eq. 5 for the equalities is the diagonal of R.
+  internal::HouseholderQr<M::kAmbientSize, M::kNumEqualities> eq;
+  constexpr bool kHasEqualities = M::kNumEqualities != 0;
+  if constexpr (kHasEqualities) {
+    eq.Compute(ts->J_h_x.transpose());
+    for (int j = 0; j < nh; ++j) {
+      if (!(std::abs(eq.R(j, j)) > tol.rank * ts->J_h_x.row(j).norm())) {
+        ts->active.resize(0);
+        ts->degenerate.resize(0);
+        return ts->status = FrameStatus::kEqualityRankDeficient;
+      }
+    }
+  }
+  ts->basis.setZero(N, n);
+  ts->basis.bottomRows(n).setIdentity();
+  if constexpr (kHasEqualities) eq.ApplyQToColumns(&ts->basis, nh);
+  // 2. Every inequality in tangent coordinates, T_i = grad g_i^T B: the last n entries of
+  // Q^T grad g_i, since B^T is the last n rows of Q^T (nh reflections per row instead of an
+  // N x n product). T_i is what the active test, the cone and the step's rows all use.
+  ts->tangent_rows.resize(ng, n);
+  ts->gradient_norms.resize(ng);
   if constexpr (M::kNumInequalities != 0) {
     for (int i = 0; i < ng; ++i) {
-      const double scale = std::max(1.0, ts->J_g_x.row(i).norm());
-      if (ts->g[i] <= tol.active * scale) active[na++] = i;
+      Vector<M::kAmbientSize> c = ts->J_g_x.row(i).transpose();
+      ts->gradient_norms[i] = c.norm();
+      if constexpr (kHasEqualities) eq.ApplyQt(&c, nh);
+      for (int j = 0; j < n; ++j) ts->tangent_rows(i, j) = c[nh + j];
+    }
+  }
+  // 3. Active: the first-order distance along M to the boundary, g_i / |T_i|, is at most
+  // tol.active (so multiplying g_i by a constant changes nothing). Degenerate: active with
+  // |T_i| < tol.degenerate |grad g_i|: the boundary touches M tangentially, a cone row built
+  // from T_i would be noise, and it would pin x where the true feasible set goes on (the unit
+  // circle with y >= -1 at (0, -1)). Such rows stay out of the cone; the retraction enforces
+  // them.
+  int na = 0, nd = 0;
+  IndexList<M::kNumInequalities> active(ng), degenerate(ng);
+  if constexpr (M::kNumInequalities != 0) {
+    for (int i = 0; i < ng; ++i) {
+      const double tangential = ts->tangent_rows.row(i).norm();
+      if (!(ts->g[i] <= tol.active * tangential) && ts->g[i] > 0.0) continue;
+      if (tangential < tol.degenerate * ts->gradient_norms[i] || !(tangential > 0.0)) {
+        degenerate[nd++] = i;
+      } else {
+        active[na++] = i;
+      }
     }
   }
   // Carry the cone warm start over by constraint index.
@@ -126,36 +188,15 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
       if (ts->active[j] == active[k] && ts->cone_working_set[j]) warm[k] = true;
   }
   ts->active = internal::Head(active, na);
+  ts->degenerate = internal::Head(degenerate, nd);
   ts->cone_working_set = warm;
-  const int nh = static_cast<int>(ts->h.size());
-  const int N = static_cast<int>(x.size());
-  if (nh > N) return ts->status = FrameStatus::kEqualityRankDeficient;
-  const int n = N - nh;
-  // 1. Q R = grad h. B is Q's last n columns; eq. 5 for the equalities is the diagonal of R.
-  internal::HouseholderQr<M::kAmbientSize, M::kNumEqualities> eq;
-  constexpr bool kHasEqualities = M::kNumEqualities != 0;
-  if constexpr (kHasEqualities) {
-    eq.Compute(ts->J_h_x.transpose());
-    for (int j = 0; j < nh; ++j)
-      if (!(std::abs(eq.R(j, j)) > tol.rank * ts->J_h_x.row(j).norm()))
-        return ts->status = FrameStatus::kEqualityRankDeficient;
-  }
-  ts->basis.setZero(N, n);
-  ts->basis.bottomRows(n).setIdentity();
-  if constexpr (kHasEqualities) eq.ApplyQToColumns(&ts->basis, nh);
-  // 2. The cone rows K_k = grad g_k^T B are the last n entries of Q^T grad g_k, since B^T is
-  // the last n rows of Q^T: nh reflections per row instead of an N x n product.
   ts->cone.resize(na, n);
   if constexpr (M::kNumInequalities != 0) {
-    for (int k = 0; k < na; ++k) {
-      Vector<M::kAmbientSize> c = ts->J_g_x.row(ts->active[k]).transpose();
-      if constexpr (kHasEqualities) eq.ApplyQt(&c, nh);
-      for (int i = 0; i < n; ++i) ts->cone(k, i) = c[nh + i];
-    }
+    for (int k = 0; k < na; ++k) ts->cone.row(k) = ts->tangent_rows.row(ts->active[k]);
   }
-  // 3. eq. 5 for the active rows: the part of grad g_k orthogonal to grad h and to the active
-  // rows before it is the k-th diagonal entry of a QR of K^T.
-  ts->status = FrameStatus::kOk;
+  // 4. eq. 5 for the active rows: the part of grad g_k orthogonal to grad h and to the active
+  // rows before it is the k-th diagonal entry of a QR of K^T. Degenerate rows fail it too.
+  ts->status = nd > 0 ? FrameStatus::kActiveRankDeficient : FrameStatus::kOk;
   if constexpr (M::kNumInequalities != 0) {
     if (na > n) {
       ts->status = FrameStatus::kActiveRankDeficient;
@@ -163,7 +204,7 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
       internal::HouseholderQr<M::kTangentSize, M::kNumInequalities> act;
       act.Compute(ts->cone.transpose());
       for (int k = 0; k < na; ++k)
-        if (!(std::abs(act.R(k, k)) > tol.rank * ts->J_g_x.row(ts->active[k]).norm()))
+        if (!(std::abs(act.R(k, k)) > tol.rank * ts->gradient_norms[ts->active[k]]))
           ts->status = FrameStatus::kActiveRankDeficient;
     }
   }

@@ -28,6 +28,7 @@ namespace internal {
 struct LagrangianNewtonModel {
   static constexpr const char* kName = "trust-region-newton";
   static constexpr bool kSemidefinite = false;
+  static constexpr bool kExactDecrease = false;  // f(x) - f(y): round-off of f
 
   template <class M, class Cost>
   EvalStatus Gradient(const M&, const Cost& cost, const typename M::Point& x,
@@ -60,8 +61,8 @@ struct LagrangianNewtonModel {
 
   template <class M, class Cost, class A>
   EvalStatus Hessian(const M& manifold, const Cost& cost, const typename M::Point& x,
-                     const typename M::Point& grad, typename M::Frame* frame, A* model,
-                     Summary* summary) const {
+                     const typename M::Point& grad, const TrustRegionOptions&,
+                     typename M::Frame* frame, A* model, Summary* summary) const {
     using Point = typename M::Point;
     using Tangent = typename M::Tangent;
     const int n = manifold.tangent_size();

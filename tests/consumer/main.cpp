@@ -35,5 +35,7 @@ int main() {
   cmc::Vector<3> x = cmc::Vector<3>(1, 1, 1).normalized();
   const cmc::Summary s = cmc::TrustRegionNewton<>{}.Solve(half_sphere, Attraction{}, &x);
   std::printf("%s\nx = (%g, %g, %g)\n", s.BriefReport().c_str(), x[0], x[1], x[2]);
-  return s.converged() && (x - cmc::Vector<3>(0, -1, 0)).norm() < 1e-6 ? 0 : 1;
+  const bool done =
+      s.converged() || s.termination == cmc::TerminationType::kFunctionTolerance;
+  return s.IsSolutionUsable() && done && (x - cmc::Vector<3>(0, -1, 0)).norm() < 1e-6 ? 0 : 1;
 }

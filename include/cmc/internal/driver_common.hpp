@@ -4,7 +4,10 @@
 #pragma once
 
 #include <chrono>
+#include <cmath>
+#include <cstdio>
 #include <string>
+#include <type_traits>
 #include <utility>
 
 #include "cmc/cost.hpp"
@@ -27,8 +30,53 @@ class Stopwatch {
   std::chrono::steady_clock::time_point start_;
 };
 
-// Checks sizes and projects x onto M when it is infeasible. Returns false with the summary
-// filled in when the solve cannot start.
+// Optional parts of a retraction policy: `bool IsValid(std::string*) const` and
+// `Options& mutable_options()` with a `tolerances` member.
+template <class P, class = void>
+struct HasIsValid : std::false_type {};
+template <class P>
+struct HasIsValid<P, std::void_t<decltype(std::declval<const P&>().IsValid(
+                         static_cast<std::string*>(nullptr)))>> : std::true_type {};
+template <class P, class = void>
+struct HasTolerances : std::false_type {};
+template <class P>
+struct HasTolerances<P, std::void_t<decltype(std::declval<P&>().mutable_options().tolerances)>>
+    : std::true_type {};
+
+// The policy a solve uses: the driver's copy, with the driver's tolerances, so that "feasible"
+// means the same thing to the retraction's certificate and to the driver's statuses.
+template <class Policy>
+Policy WithTolerances(const Policy& policy, const Tolerances& tol) {
+  Policy p = policy;
+  if constexpr (HasTolerances<Policy>::value) p.mutable_options().tolerances = tol;
+  return p;
+}
+
+template <class Policy>
+bool PolicyIsValid(const Policy& policy, std::string* why) {
+  if constexpr (HasIsValid<Policy>::value) {
+    std::string reason;
+    if (!policy.IsValid(&reason)) {
+      *why = "retraction policy options: " + reason;
+      return false;
+    }
+  }
+  (void)policy, (void)why;
+  return true;
+}
+
+// Where a failed evaluation came from, for the message: the manifold names the functor.
+template <class M>
+std::string DescribeConstraintFailure(const M& manifold, const typename M::Point& x,
+                                      EvalStatus* status = nullptr) {
+  std::string where;
+  const EvalStatus s = manifold.DescribeFailure(x, &where);
+  if (status != nullptr) *status = s;
+  return s == EvalStatus::kOk ? std::string("a constraint could not be evaluated") : where;
+}
+
+// Checks options, sizes and x0, and projects x onto M when it is infeasible. Returns false
+// with the summary filled in when the solve cannot start.
 template <class M, class Cost, class Policy>
 bool PrepareStart(const M& manifold, const Cost& cost, const Policy& policy, const Tolerances& tol,
                   typename M::Point* x, Summary* summary, const Stopwatch& clock) {
@@ -37,7 +85,7 @@ bool PrepareStart(const M& manifold, const Cost& cost, const Policy& policy, con
                 "cmc: the cost's kInputSize must equal the manifold's ambient size "
                 "(M::kAmbientSize), the length of the whole (product) point");
   std::string why;
-  if (!tol.IsValid(&why) || !manifold.IsValid(&why)) {
+  if (!tol.IsValid(&why) || !manifold.IsValid(&why) || !PolicyIsValid(policy, &why)) {
     summary->termination = TerminationType::kInvalidInput;
     summary->message = why;
     return false;
@@ -49,22 +97,52 @@ bool PrepareStart(const M& manifold, const Cost& cost, const Policy& policy, con
                        std::to_string(manifold.ambient_size());
     return false;
   }
+  for (int i = 0; i < x->size(); ++i) {
+    if (!std::isfinite((*x)[i])) {
+      summary->termination = TerminationType::kInvalidInput;
+      summary->message = "x0[" + std::to_string(i) + "] is not finite";
+      return false;
+    }
+  }
   summary->tangent_dimension = manifold.tangent_size();
+  // The cost's sizes are checked at x0: a wrong-size cost is bad input, not a failed evaluation.
+  double f0 = 0.0;
+  typename M::Point grad0;
+  const EvalStatus cost_status = EvaluateCostGradient(cost, *x, &f0, &grad0);
+  if (cost_status == EvalStatus::kWrongSize) {
+    summary->termination = TerminationType::kInvalidInput;
+    summary->message = std::string("the cost: ") + ToString(cost_status);
+    return false;
+  }
   const double v0 = manifold.MaxViolation(*x);
   summary->start_violation = v0;
+  if (!std::isfinite(v0)) {
+    // The projection starts from the constraints' values and Jacobians at x0.
+    EvalStatus why_status = EvalStatus::kOk;
+    const std::string where = DescribeConstraintFailure(manifold, *x, &why_status);
+    summary->termination = why_status == EvalStatus::kWrongSize
+                               ? TerminationType::kInvalidInput
+                               : TerminationType::kEvaluationFailed;
+    summary->message = "at x0: " + where;
+    return false;
+  }
   if (v0 > tol.feasibility) {
     typename M::Point y = *x;
     // -grad f at x0 tells the projection which way to leave a singular start, if it must.
-    double f0;
-    typename M::Point grad0;
-    const bool have_grad = EvaluateCostGradient(cost, *x, &f0, &grad0) == EvalStatus::kOk;
+    const bool have_grad = cost_status == EvalStatus::kOk;
     if (have_grad) grad0 = -grad0;
     const RetractionResult r = manifold.Project(policy, *x, &y, have_grad ? &grad0 : nullptr);
     summary->projection_time_s = clock.seconds();
+    summary->projection_iterations = r.iterations;
     if (!r.ok()) {
       summary->termination = TerminationType::kInfeasibleStart;
+      char buf[96];
+      std::snprintf(buf, sizeof buf, " (violation %.3g, tolerance %.3g, %d iterations)",
+                    r.violation, tol.feasibility, r.iterations);
       summary->message = std::string("projection of x0 onto M failed: ") + ToString(r.status) +
-                         " (violation " + std::to_string(r.violation) + ")";
+                         buf;
+      if (r.status == RetractionStatus::kEvaluationFailed)
+        summary->message += ": " + DescribeConstraintFailure(manifold, y);
       return false;
     }
     *x = y;
@@ -78,28 +156,37 @@ bool PrepareStart(const M& manifold, const Cost& cost, const Policy& policy, con
 }
 
 // True (with the summary's termination and message set) when the frame cannot be used.
-inline bool FrameFailed(FrameStatus s, Summary* summary) {
+template <class M>
+bool FrameFailed(const M& manifold, const typename M::Point& x, FrameStatus s, Summary* summary) {
   if (IsUsable(s)) return false;
-  summary->termination = s == FrameStatus::kEvaluationFailed ? TerminationType::kEvaluationFailed
-                                                             : TerminationType::kRankDeficient;
-  summary->message = ToString(s);
+  if (s == FrameStatus::kEvaluationFailed) {
+    summary->termination = TerminationType::kEvaluationFailed;
+    summary->message = "at an iterate: " + DescribeConstraintFailure(manifold, x);
+  } else {
+    summary->termination = TerminationType::kRankDeficient;
+    summary->message = ToString(s);
+  }
   return true;
 }
 
 // The CMC at x with the cost (Algorithm 1, steps a-b): the frame, f and its ambient gradient
 // (from `gradient(frame, &f, &grad)`, which returns an EvalStatus), d = B^T grad f, theta =
 // Proj_Omega(-d) and the active set in the summary. False, with the summary's termination and
-// message set, when any of it fails.
+// message set, when any of it fails. *frame_status receives the frame's status (kOk, or
+// kActiveRankDeficient when the active set is degenerate).
 template <class M, class GradientFn>
 bool LinearizeWithCost(const M& manifold, const typename M::Point& x, const Tolerances& tol,
                        GradientFn&& gradient, typename M::Frame* frame, double* f,
                        typename M::Point* grad, typename M::Tangent* d,
-                       typename M::Tangent* theta, Summary* summary) {
-  if (FrameFailed(manifold.Linearize(x, tol, frame), summary)) return false;
+                       typename M::Tangent* theta, Summary* summary,
+                       FrameStatus* frame_status) {
+  *frame_status = manifold.Linearize(x, tol, frame);
+  if (FrameFailed(manifold, x, *frame_status, summary)) return false;
   ++summary->gradient_evaluations;
   const EvalStatus s = gradient(*frame, f, grad);
   if (s != EvalStatus::kOk) {
-    summary->termination = TerminationType::kEvaluationFailed;
+    summary->termination = s == EvalStatus::kWrongSize ? TerminationType::kInvalidInput
+                                                       : TerminationType::kEvaluationFailed;
     summary->message = std::string("the cost at an iterate: ") + ToString(s);
     return false;
   }
@@ -113,6 +200,19 @@ bool LinearizeWithCost(const M& manifold, const typename M::Point& x, const Tole
   summary->active_set.clear();
   manifold.AppendActiveSet(*frame, 0, &summary->active_set);
   return true;
+}
+
+// The status of a driver that found no acceptable step: when the active set at x is
+// degenerate (LICQ fails), say so, since the cone the step was built on may be wrong there.
+inline TerminationType NoProgress(FrameStatus frame_status, Summary* summary, const char* why) {
+  if (frame_status == FrameStatus::kActiveRankDeficient) {
+    summary->message = std::string(why) +
+                       "; the active constraints at x are dependent or tangent to M (LICQ "
+                       "fails), so x may or may not be stationary";
+    return TerminationType::kDegenerate;
+  }
+  summary->message = why;
+  return TerminationType::kLineSearchFailed;
 }
 
 // Row 0 of the progress table: the feasible start.

@@ -39,12 +39,17 @@ namespace cmc {
 struct TrustRegionOptions {
   int max_iterations = 200;             // accepted and rejected steps together
   double gradient_tolerance = 1e-10;    // on |Proj_Omega(-B^T grad f)|
-  double function_tolerance = 1e-12;    // relative decrease of f on an accepted step
+  double function_tolerance = 1e-15;    // relative decrease of f on an accepted step
   double step_tolerance = 1e-14;        // an accepted |y - x| <= step_tolerance (1 + |x|) stops
   double initial_damping = 1e-6;        // lambda_0, relative to max(1, max diag A)
   double min_damping = 1e-14;           // relative floor
   double max_damping = 1e12;            // relative cap: above it the solve stops
   double min_ratio = 1e-4;              // eta: accept a step when rho > eta
+  // LevenbergMarquardt: add the constraints' curvature, -B^T (sum nu_i hess h_i + sum mu_j
+  // hess g_j) B, to the Gauss-Newton model (tangent_size extra constraint-Jacobian
+  // evaluations per iterate). Without it the model is wrong on a curved M whenever the residual
+  // is not zero at the solution, and convergence is linear. Off pays for linear constraints.
+  bool constraint_curvature = true;
   Tolerances tolerances;
 
   bool IsValid(std::string* why = nullptr) const {
@@ -109,7 +114,15 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
 template <class Model, class Retraction>
 class TrustRegionDriver {
   static constexpr double kRoundOff = 8.0 * std::numeric_limits<double>::epsilon();
-  static constexpr double kNearlyStationary = 1e-6;
+
+  // The model's largest decrease along the direction t: |t|^4 / (2 t^T A t), infinite when the
+  // model is not convex along it.
+  template <class Square, class T>
+  static double CauchyDecrease(const Square& A, const T& t) {
+    const double tt = t.squaredNorm();
+    const double tAt = t.dot(A.lazyProduct(t));
+    return tAt > 0.0 ? tt * tt / (2.0 * tAt) : std::numeric_limits<double>::infinity();
+  }
 
  public:
   TrustRegionOptions options;
@@ -132,7 +145,8 @@ class TrustRegionDriver {
       summary.message = why;
       return summary;
     }
-    if (!PrepareStart(manifold, cost, retraction, options.tolerances, x, &summary, clock)) {
+    const Retraction policy = WithTolerances(retraction, options.tolerances);
+    if (!PrepareStart(manifold, cost, policy, options.tolerances, x, &summary, clock)) {
       summary.total_time_s = clock.seconds();
       return summary;
     }
@@ -141,6 +155,7 @@ class TrustRegionDriver {
     const int ng = manifold.num_inequalities();
 
     typename M::Frame frame{};
+    FrameStatus frame_status = FrameStatus::kOk;
     double f = 0.0;
     Point grad;
     Tangent d, theta_cone;
@@ -157,10 +172,11 @@ class TrustRegionDriver {
               [&](const typename M::Frame& fr, double* fx, Point* gx) {
                 return model.Gradient(manifold, cost, *x, fr, fx, gx);
               },
-              &frame, &f, &grad, &d, &theta_cone, &summary))
+              &frame, &f, &grad, &d, &theta_cone, &summary, &frame_status))
         return false;
       num_active = static_cast<int>(summary.active_set.size());
-      if (model.Hessian(manifold, cost, *x, grad, &frame, &A, &summary) != EvalStatus::kOk) {
+      if (model.Hessian(manifold, cost, *x, grad, options, &frame, &A, &summary) !=
+          EvalStatus::kOk) {
         summary.termination = TerminationType::kEvaluationFailed;
         summary.message = "the model Hessian could not be evaluated";
         return false;
@@ -192,6 +208,7 @@ class TrustRegionDriver {
 
     double lambda = options.initial_damping * scale;
     double nu = 2.0;
+    bool qp_trouble = false;  // a step QP failed its certificate since the last accepted step
     FlagList<ng_max> working;
     Point y;
     int inner = 0;
@@ -200,8 +217,12 @@ class TrustRegionDriver {
         return finish(TerminationType::kConvergence);
       if (k >= options.max_iterations) return finish(TerminationType::kMaxIterations);
       if (lambda > options.max_damping * scale) {
-        summary.message = "damping exceeded max_damping: no acceptable step";
-        return finish(TerminationType::kLineSearchFailed);
+        if (qp_trouble) {
+          summary.message = "step QP: no certified solution up to max_damping";
+          return finish(TerminationType::kQpFailed);
+        }
+        return finish(NoProgress(frame_status, &summary,
+                                 "damping exceeded max_damping: no acceptable step"));
       }
 
       // Damped step QP; theta = 0 is feasible (g >= 0 up to the feasibility tolerance).
@@ -210,7 +231,11 @@ class TrustRegionDriver {
       const BoundedVector<ng_max> b = -gvals.cwiseMax(0.0);
       Tangent theta;
       const QpInfo qp = SolveConvexQp(H, d, G, b, &theta, &working);
-      if (qp.status == QpStatus::kNumericalFailure) {  // A + lambda I not positive definite
+      // A + lambda I not positive definite, or a step whose KKT certificate failed (rare:
+      // badly conditioned data): more damping fixes both.
+      if (qp.status == QpStatus::kIndefinite || qp.status == QpStatus::kNumericalFailure) {
+        qp_trouble = qp_trouble || qp.status == QpStatus::kNumericalFailure;
+        ++summary.rejected_steps;
         lambda = std::max(lambda * nu, 1e-8 * scale);
         nu *= 2.0;
         continue;
@@ -221,7 +246,7 @@ class TrustRegionDriver {
       }
       const double predicted = -(d.dot(theta) + 0.5 * theta.dot(A.lazyProduct(theta)));
       const Point v = manifold.ToAmbient(frame, theta);
-      const RetractionResult r = manifold.Retract(retraction, frame, v, &y);
+      const RetractionResult r = manifold.Retract(policy, frame, v, &y);
       ++summary.retractions;
       inner += r.iterations;
       double f_new = std::numeric_limits<double>::infinity();
@@ -237,28 +262,32 @@ class TrustRegionDriver {
       }
       const double rho = predicted > 0.0 ? actual / predicted : (actual > 0.0 ? 1.0 : -1.0);
       if (!(r.ok() && std::isfinite(f_new) && rho > options.min_ratio && actual >= 0.0)) {
-        // A model decrease below the round-off of f cannot be confirmed by any step: x is
-        // stationary to machine precision (the stationarity tolerance was set below it).
-        // (Only near stationarity: a tiny prediction can also come from a step blocked by a
-        // nearly active constraint, which is not convergence.)
+        // A model decrease below the round-off of f cannot be confirmed by any step. That makes
+        // x stationary to machine precision only when the model could not do better anyway:
+        // the prediction of this step and the best decrease along the projected gradient,
+        // |theta_c|^4 / (2 theta_c^T A theta_c), are both below the floor. (A tiny prediction
+        // alone can come from heavy damping or a step blocked by a nearly active constraint.)
         // The floor counts the round-off of f and what the retraction's own feasibility error
         // (|grad f| times the violation it leaves) can move f by.
-        const double floor =
-            kRoundOff * std::max(1.0, std::abs(f)) + 10.0 * grad.norm() * r.violation;
-        if (r.ok() && predicted <= floor &&
-            theta_cone.norm() <= kNearlyStationary * std::max(1.0, std::abs(f))) {
+        // (A model whose Decrease is free of cancellation, Gauss-Newton's, measures decreases
+        // far below the round-off of f: only the retraction's part of the floor applies.)
+        const double floor = (Model::kExactDecrease ? 0.0 : kRoundOff * std::abs(f)) +
+                             10.0 * grad.norm() * r.violation;
+        if (r.ok() && predicted <= floor && CauchyDecrease(A, theta_cone) <= floor)
           return finish(TerminationType::kFunctionTolerance);
-        }
+        ++summary.rejected_steps;
         lambda = std::max(lambda * nu, options.min_damping * scale);
         nu *= 2.0;
         continue;
       }
+      if (!r.exact()) ++summary.inexact_retractions;
 
       // Accepted.
       const double t = 2.0 * rho - 1.0;
       lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - t * t * t),
                         options.min_damping * scale);
       nu = 2.0;
+      qp_trouble = false;
       row = IterationSummary{};
       row.iteration = summary.iterations + 1;
       row.step_norm = (y - *x).norm();
@@ -283,7 +312,8 @@ class TrustRegionDriver {
       if (!InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
       if (theta_cone.norm() <= options.gradient_tolerance)
         return finish(TerminationType::kConvergence);
-      if (std::abs(f_old - f) <= options.function_tolerance * std::max(1.0, std::abs(f_old)))
+      // Relative to f itself (not max(1, |f|)), so that scaling the cost changes nothing.
+      if (std::abs(f_old - f) <= options.function_tolerance * std::abs(f_old))
         return finish(TerminationType::kFunctionTolerance);
       if (row.step_norm <= options.step_tolerance * (1.0 + x->norm()))
         return finish(TerminationType::kFunctionTolerance);

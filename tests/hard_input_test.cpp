@@ -1,0 +1,464 @@
+// Tests of the drivers on hard input: inequalities tangent to the equality manifold (LICQ
+// fails), flat and badly scaled constraints, active-set changes that fool Barzilai-Borwein,
+// Powers whose factors differ in size, statuses that must not claim more than was checked,
+// and diagnostics that name the cause. Every problem is one run-time-size Cmc type (the
+// functors below take their shape from data), so that this file instantiates each driver
+// once or twice.
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include <catch2/catch.hpp>
+
+#include <cmc/cmc.hpp>
+
+#include "test_problems.hpp"
+
+namespace {
+
+using Vec = cmc::Vector<cmc::Dynamic>;
+template <class T>
+using VecT = cmc::Vector<cmc::Dynamic, T>;
+
+// The equalities: the unit circle in the first two coordinates (times `scale`), or none.
+struct Eq {
+  static constexpr int kInputSize = cmc::Dynamic, kOutputSize = cmc::Dynamic;
+  enum Kind { kNone, kCircle } kind = kNone;
+  int n = 2;
+  double scale = 1.0;
+  int input_size() const { return n; }
+  int output_size() const { return kind == kNone ? 0 : 1; }
+  template <class T>
+  bool operator()(const VecT<T>& x, VecT<T>& h) const {
+    if (kind == kCircle) h[0] = scale * (x[0] * x[0] + x[1] * x[1] - 1.0);
+    return true;
+  }
+};
+
+// The inequalities (g >= 0), each times `scale`.
+struct Ineq {
+  static constexpr int kInputSize = cmc::Dynamic, kOutputSize = cmc::Dynamic;
+  enum Kind {
+    kBox,          // |x_0| <= 1, |x_1| <= 1: touches the unit circle at four points
+    kYAtMostM1,    // y <= -1: meets the unit circle only at (0, -1)
+    kFlatZ,        // 1e-6 z >= 0 in 3-D: a constraint with a tiny gradient
+    kX1NonNeg,     // x_1 >= 0
+    kUnwritten,    // writes no output: a user bug
+  } kind = kBox;
+  int n = 2;
+  double scale = 1.0;
+  int input_size() const { return n; }
+  int output_size() const { return kind == kBox ? 4 : 1; }
+  template <class T>
+  bool operator()(const VecT<T>& x, VecT<T>& g) const {
+    switch (kind) {
+      case kBox:
+        g[0] = scale * (1.0 - x[0]);
+        g[1] = scale * (1.0 + x[0]);
+        g[2] = scale * (1.0 - x[1]);
+        g[3] = scale * (1.0 + x[1]);
+        break;
+      case kYAtMostM1: g[0] = scale * (-1.0 - x[1]); break;
+      case kFlatZ: g[0] = scale * 1e-6 * x[2]; break;
+      case kX1NonNeg: g[0] = scale * x[1]; break;
+      case kUnwritten: break;
+    }
+    return true;
+  }
+};
+
+using Manifold = cmc::Cmc<cmc::Equalities<Eq>, cmc::Inequalities<Ineq>>;
+
+Manifold Make(Eq::Kind e, Ineq::Kind i, int n = 2, double scale = 1.0) {
+  Eq eq;
+  eq.kind = e;
+  eq.n = n;
+  eq.scale = scale;
+  Ineq in;
+  in.kind = i;
+  in.n = n;
+  in.scale = scale;
+  return Manifold{cmc::Equalities{eq}, cmc::Inequalities{in}};
+}
+
+// Residuals (f = 0.5 |r|^2), times `scale`.
+struct Res {
+  static constexpr int kInputSize = cmc::Dynamic, kOutputSize = cmc::Dynamic;
+  enum Kind {
+    kPull,        // x - target
+    kRosenbrock,  // (1 - x, 10 (y - x^2)): Rosenbrock's function
+  } kind = kPull;
+  Vec target = Vec::Zero(2);
+  double scale = 1.0;
+  int input_size() const { return static_cast<int>(target.size()); }
+  int output_size() const { return kind == kPull ? static_cast<int>(target.size()) : 2; }
+  template <class T>
+  bool operator()(const VecT<T>& x, VecT<T>& r) const {
+    if (x.size() != target.size()) return false;
+    if (kind == kPull) {
+      for (int i = 0; i < x.size(); ++i) r[i] = scale * (x[i] - target[i]);
+    } else {
+      r[0] = scale * (1.0 - x[0]);
+      r[1] = scale * 10.0 * (x[1] - x[0] * x[0]);
+    }
+    return true;
+  }
+};
+
+// Scalar costs.
+struct Scalar {
+  static constexpr int kInputSize = cmc::Dynamic, kOutputSize = 1;
+  enum Kind {
+    kDown,   // z + 0.1 (x^2 + y^2) in 3-D
+    kBowl,   // 0.5 (2 x^2 + (y + 100)^2)
+    kLog,    // log(1 - x_0) + x_1^2: unbounded below as x_0 -> 1, undefined beyond
+  } kind = kDown;
+  int n = 3;
+  int size_override = -1;  // > 0: report a wrong input size (a user bug)
+  int input_size() const { return size_override > 0 ? size_override : n; }
+  template <class T>
+  bool operator()(const VecT<T>& x, cmc::Vector<1, T>& f) const {
+    using std::log;
+    switch (kind) {
+      case kDown: f[0] = x[2] + 0.1 * (x[0] * x[0] + x[1] * x[1]); break;
+      case kBowl: f[0] = 0.5 * (2.0 * x[0] * x[0] + (x[1] + 100.0) * (x[1] + 100.0)); break;
+      case kLog:
+        if (!(x[0] < 1.0)) return false;
+        f[0] = log(1.0 - x[0]) + x[1] * x[1];
+        break;
+    }
+    return true;
+  }
+};
+
+Vec V(std::initializer_list<double> v) {
+  Vec out(static_cast<int>(v.size()));
+  int i = 0;
+  for (double e : v) out[i++] = e;
+  return out;
+}
+
+cmc::SumOfSquares<Res> Pull(const Vec& target, double scale = 1.0) {
+  Res r;
+  r.kind = Res::kPull;
+  r.target = target;
+  r.scale = scale;
+  return cmc::SumOfSquares<Res>{r};
+}
+
+// Runs one driver and checks, with the harness's own evaluation, that every iterate and the
+// returned point (when usable) are feasible to the driver's tolerance, and that a claim of
+// convergence comes with a gradient norm below the tolerance.
+template <class Driver, class Cost>
+cmc::Summary Run(const Driver& driver, const Manifold& m, const Cost& cost, Vec* x) {
+  double worst = 0.0;
+  const cmc::Summary s =
+      driver.Solve(m, cost, x, [&](const cmc::IterationSummary&, const Vec& xi) {
+        worst = std::max(worst, m.MaxViolation(xi));
+      });
+  INFO(s.FullReport());
+  CHECK(worst <= driver.options.tolerances.feasibility);
+  if (s.IsSolutionUsable()) CHECK(m.MaxViolation(*x) <= driver.options.tolerances.feasibility);
+  if (s.converged()) CHECK(s.gradient_norm <= driver.options.gradient_tolerance);
+  return s;
+}
+
+struct Drivers {
+  cmc::GradientDescent<> gd;
+  cmc::LevenbergMarquardt<> lm;
+  cmc::TrustRegionNewton<> trn;
+};
+
+}  // namespace
+
+TEST_CASE("an inequality tangent to the equality manifold does not stop the solve",
+          "[hard][degenerate]") {
+  // The unit circle with the redundant box |x_i| <= 1, pulled toward (2, 0) from
+  // (-0.3, -0.954): the path passes (0, -1), where y >= -1 touches the circle (LICQ fails).
+  // The minimizer is (1, 0) with f = 0.5 (where x <= 1 touches it too).
+  const Manifold m = Make(Eq::kCircle, Ineq::kBox);
+  const auto cost = Pull(V({2.0, 0.0}));
+  Drivers d;
+  const Vec start = V({-0.3, -0.954});
+  std::vector<cmc::Summary> runs;
+  Vec x = start;
+  runs.push_back(Run(d.gd, m, cost, &x));
+  CHECK((x - V({1.0, 0.0})).norm() < 1e-6);
+  x = start;
+  runs.push_back(Run(d.lm, m, cost, &x));
+  CHECK((x - V({1.0, 0.0})).norm() < 1e-6);
+  x = start;
+  runs.push_back(Run(d.trn, m, cost, &x));
+  CHECK((x - V({1.0, 0.0})).norm() < 1e-6);
+  for (const cmc::Summary& s : runs) {
+    INFO(s.BriefReport());
+    CHECK(s.IsSolutionUsable());
+    CHECK(std::abs(s.final_cost - 0.5) < 1e-10);
+  }
+}
+
+TEST_CASE("Rosenbrock on the unit circle with x in [-1, 1] passes the tangency at (1, 0)",
+          "[hard][degenerate]") {
+  // The minimizer of Rosenbrock's function on the unit disk is on its boundary, at
+  // (0.7864, 0.6177) with f = 0.04567 (a published value: MATLAB's fmincon documentation,
+  // "Nonlinear Inequality Constraints" example). From 20 degrees below the x axis the descent
+  // along the circle climbs through (1, 0), where x <= 1 touches the circle. Here
+  // f = 0.5 |r|^2 is half of Rosenbrock's function.
+  const Manifold m = Make(Eq::kCircle, Ineq::kBox);
+  Res r;
+  r.kind = Res::kRosenbrock;
+  const cmc::SumOfSquares<Res> cost{r};
+  Drivers d;
+  for (int driver = 0; driver < 3; ++driver) {
+    Vec x = V({std::cos(-0.349), std::sin(-0.349)});
+    const cmc::Summary s = driver == 0   ? Run(d.gd, m, cost, &x)
+                           : driver == 1 ? Run(d.lm, m, cost, &x)
+                                         : Run(d.trn, m, cost, &x);
+    INFO(s.BriefReport());
+    CHECK(s.IsSolutionUsable());
+    CHECK((x - V({0.7864, 0.6177})).norm() < 2e-4);
+    CHECK(std::abs(2.0 * s.final_cost - 0.04567) < 1e-4);
+    // Stationary on the circle: the gradient is normal to it (its tangential part vanishes).
+    const double gx = -2.0 * (1.0 - x[0]) - 400.0 * x[0] * (x[1] - x[0] * x[0]);
+    const double gy = 200.0 * (x[1] - x[0] * x[0]);
+    CHECK(std::abs(-x[1] * gx + x[0] * gy) < 1e-5);
+  }
+}
+
+TEST_CASE("a set that is one point where a constraint touches M ends with its own status",
+          "[hard][degenerate]") {
+  // The unit circle with y <= -1 is the single point (0, -1), where the two gradients are
+  // parallel; within the feasibility tolerance 1e-10 it is the arc |x| <= 1.4e-5. The drivers
+  // must stop on that arc, feasible, with either the degenerate status or a stationarity test
+  // that really passed on the arc's end (Run checks the gradient norm of a convergence).
+  const Manifold m = Make(Eq::kCircle, Ineq::kYAtMostM1);
+  const auto cost = Pull(V({2.0, 0.0}));
+  Drivers d;
+  for (int driver = 0; driver < 3; ++driver) {
+    Vec x = V({0.6, -0.8});
+    const cmc::Summary s = driver == 0   ? Run(d.gd, m, cost, &x)
+                           : driver == 1 ? Run(d.lm, m, cost, &x)
+                                         : Run(d.trn, m, cost, &x);
+    INFO(s.FullReport());
+    CHECK(s.IsSolutionUsable());
+    CHECK((s.termination == cmc::TerminationType::kDegenerate || s.converged()));
+    CHECK((x - V({0.0, -1.0})).norm() < 1.5e-5);
+  }
+}
+
+TEST_CASE("the active test is a distance: a flat constraint far from its boundary is inactive",
+          "[hard][scaling]") {
+  // g = 1e-6 z >= 0: at z = 0.005 the boundary is 0.005 away, not active. The minimizer of
+  // z + 0.1 (x^2 + y^2) is the origin.
+  const Manifold m = Make(Eq::kNone, Ineq::kFlatZ, 3);
+  Scalar f;
+  f.kind = Scalar::kDown;
+  Drivers d;
+  for (int driver = 0; driver < 2; ++driver) {
+    Vec x = V({0.3, 0.2, 0.005});
+    const cmc::Summary s = driver == 0 ? Run(d.gd, m, f, &x) : Run(d.trn, m, f, &x);
+    INFO(s.FullReport());
+    CHECK(s.iterations > 0);
+    CHECK(s.converged());
+    CHECK(x.norm() < 1e-6);
+  }
+}
+
+TEST_CASE("constraints and costs scaled by 1e-6 ... 1e6 give the same minimizer",
+          "[hard][scaling]") {
+  Drivers d;
+  for (double scale : {1e-6, 1e-3, 1.0, 1e3, 1e6}) {
+    INFO("scale " << scale);
+    const Manifold m = Make(Eq::kCircle, Ineq::kBox, 2, scale);
+    // Pulled toward (-1, 2): the minimizer on the circle is (-1, 2) / sqrt(5), a corner-free
+    // point; the cost is scaled too.
+    const auto cost = Pull(V({-1.0, 2.0}), scale);
+    const Vec expected = V({-1.0, 2.0}) / std::sqrt(5.0);
+    for (int driver = 0; driver < 3; ++driver) {
+      // The feasibility tolerance is in the functor's units: scale it with the constraint.
+      cmc::Tolerances tol;
+      tol.feasibility = 1e-10 * scale;
+      d.gd.options.tolerances = d.lm.options.tolerances = d.trn.options.tolerances = tol;
+      d.gd.options.gradient_tolerance = 1e-9 * scale;
+      d.lm.options.gradient_tolerance = d.trn.options.gradient_tolerance = 1e-10 * scale;
+      Vec x = V({0.6, -0.8});
+      const cmc::Summary s = driver == 0   ? Run(d.gd, m, cost, &x)
+                             : driver == 1 ? Run(d.lm, m, cost, &x)
+                                           : Run(d.trn, m, cost, &x);
+      INFO(s.FullReport());
+      CHECK(s.IsSolutionUsable());
+      CHECK((x - expected).norm() < 1e-6);
+    }
+  }
+}
+
+TEST_CASE("gradient descent after an active-set change does not stop on a tiny step",
+          "[hard][gd]") {
+  // g = y >= 0, f = 0.5 (2 x^2 + (y + 100)^2) from (3e-4, 1e-6): the first step lands on
+  // y = 0, and a Barzilai-Borwein step across that change is ~1e-8. The minimizer is (0, 0).
+  const Manifold m = Make(Eq::kNone, Ineq::kX1NonNeg);
+  Scalar f;
+  f.kind = Scalar::kBowl;
+  f.n = 2;
+  cmc::GradientDescent<> gd;
+  Vec x = V({3e-4, 1e-6});
+  const cmc::Summary s = Run(gd, m, f, &x);
+  INFO(s.FullReport());
+  CHECK(s.converged());
+  CHECK(x.norm() < 1e-8);
+}
+
+TEST_CASE("a stall is not convergence", "[hard][status]") {
+  // f = log(1 - x0) + x1^2 decreases without bound as x0 -> 1, where it cannot be evaluated:
+  // any stop is a stall, never convergence.
+  const Manifold m = Make(Eq::kNone, Ineq::kX1NonNeg);
+  Scalar f;
+  f.kind = Scalar::kLog;
+  f.n = 2;
+  Drivers d;
+  for (int driver = 0; driver < 2; ++driver) {
+    Vec x = V({0.0, 0.5});
+    const cmc::Summary s = driver == 0 ? Run(d.gd, m, f, &x) : Run(d.trn, m, f, &x);
+    INFO(s.FullReport());
+    CHECK_FALSE(s.converged());
+    CHECK(s.IsSolutionUsable());
+    CHECK(x[0] < 1.0);
+  }
+}
+
+TEST_CASE("the driver's feasibility tolerance is the retraction's", "[hard][status]") {
+  const Manifold m = Make(Eq::kCircle, Ineq::kBox);
+  const auto cost = Pull(V({-1.0, 2.0}));
+  Drivers d;
+  for (double feasibility : {1e-14, 1e-6}) {
+    cmc::Tolerances tol;
+    tol.feasibility = feasibility;
+    tol.active = std::max(tol.active, feasibility);
+    d.gd.options.tolerances = d.lm.options.tolerances = d.trn.options.tolerances = tol;
+    // The policy's own tolerances are looser: the driver's must win.
+    cmc::NewtonProjection::Options loose;
+    loose.tolerances.feasibility = 1e-3;
+    loose.tolerances.active = 1e-3;
+    d.gd.retraction = d.lm.retraction = d.trn.retraction = cmc::NewtonProjection(loose);
+    for (int driver = 0; driver < 3; ++driver) {
+      Vec x = V({1.3, 0.4});  // infeasible: projected first
+      const cmc::Summary s = driver == 0   ? Run(d.gd, m, cost, &x)
+                             : driver == 1 ? Run(d.lm, m, cost, &x)
+                                           : Run(d.trn, m, cost, &x);
+      INFO(s.FullReport());
+      REQUIRE(s.IsSolutionUsable());
+      CHECK(std::abs(x.squaredNorm() - 1.0) <= feasibility);
+      CHECK(s.max_violation <= feasibility);
+    }
+  }
+}
+
+TEST_CASE("Levenberg-Marquardt sees the constraints' curvature", "[hard][lm]") {
+  // The projection of (0, -2, -1) onto the unit half-sphere {|x| = 1, z >= 0} from
+  // (1, 1, 1) / sqrt(3) (docs/drivers.md): the residual is not zero at the minimizer
+  // (0, -1, 0), so a Gauss-Newton model without the sphere's curvature converges linearly.
+  const auto half_sphere = cmc_test::MakeHalfSphere();
+  const cmc_test::PullResidual<3> to_target{cmc::Vector<3>(0.0, -2.0, -1.0)};
+  cmc::LevenbergMarquardt<> lm;
+  cmc::Vector<3> x = cmc::Vector<3>(1.0, 1.0, 1.0).normalized();
+  const cmc::Summary s = lm.Solve(half_sphere, cmc::SumOfSquares{to_target}, &x);
+  INFO(s.FullReport());
+  CHECK(s.converged());
+  CHECK(s.iterations <= 10);
+  CHECK((x - cmc::Vector<3>(0.0, -1.0, 0.0)).norm() < 1e-8);
+}
+
+TEST_CASE("a Power whose factors differ in run-time size", "[hard][power]") {
+  // Three circles-with-box in R^2 would all be the same size; give the factors 2, 3 and 4
+  // variables (the circle lives in the first two, the rest are free).
+  std::vector<Manifold> factors = {Make(Eq::kCircle, Ineq::kBox, 2),
+                                   Make(Eq::kCircle, Ineq::kBox, 3),
+                                   Make(Eq::kCircle, Ineq::kBox, 4)};
+  const cmc::Power<Manifold, cmc::Dynamic> power{factors};
+  CHECK(power.ambient_size() == 9);
+  CHECK(power.tangent_size() == 6);
+  CHECK(power.num_inequalities() == 12);
+  // The cost pulls each factor's point toward (-1, 2, 5, ...): the circle part ends at
+  // (-1, 2) / sqrt(5), the free coordinates at their targets.
+  Vec target(9);
+  target << -1, 2, -1, 2, 5, -1, 2, 5, 6;
+  Res r;
+  r.target = target;
+  const cmc::SumOfSquares<Res> cost{r};
+  cmc::LevenbergMarquardt<> lm;
+  Vec x(9);
+  x << 0.6, -0.8, 0.6, -0.8, 0, 0.6, -0.8, 0, 0;
+  const cmc::Summary s = lm.Solve(power, cost, &x);
+  INFO(s.FullReport());
+  CHECK(s.converged());
+  const double c = 1.0 / std::sqrt(5.0);
+  Vec expected(9);
+  expected << -c, 2 * c, -c, 2 * c, 5, -c, 2 * c, 5, 6;
+  CHECK((x - expected).norm() < 1e-8);
+  // A point of the size that count x (first factor's size) would give is rejected.
+  Vec wrong = Vec::Zero(6);
+  const cmc::Summary bad = lm.Solve(power, cost, &wrong);
+  CHECK(bad.termination == cmc::TerminationType::kInvalidInput);
+  CHECK(bad.message.find("ambient size is 9") != std::string::npos);
+}
+
+TEST_CASE("diagnostics name the cause", "[hard][diagnostics]") {
+  cmc::GradientDescent<> gd;
+  cmc::LevenbergMarquardt<> lm;
+  // An inequality that writes no output: named by kind, index and type.
+  {
+    const Manifold m = Make(Eq::kCircle, Ineq::kUnwritten);
+    Vec x = V({1.0, 0.0});
+    const cmc::Summary s = lm.Solve(m, Pull(V({2.0, 0.0})), &x);
+    INFO(s.message);
+    CHECK(s.termination == cmc::TerminationType::kEvaluationFailed);
+    CHECK(s.message.find("inequality functor 1 of 1") != std::string::npos);
+    CHECK(s.message.find("Ineq") != std::string::npos);
+    CHECK(s.message.find("unwritten") != std::string::npos);
+    CHECK_FALSE(s.IsSolutionUsable());
+    // A failed solve reports no values it never computed.
+    CHECK(s.BriefReport().find("cost") == std::string::npos);
+  }
+  const Manifold m = Make(Eq::kCircle, Ineq::kBox);
+  // A NaN start is bad input, not a failed evaluation.
+  {
+    Vec x = V({std::nan(""), 0.0});
+    const cmc::Summary s = lm.Solve(m, Pull(V({2.0, 0.0})), &x);
+    CHECK(s.termination == cmc::TerminationType::kInvalidInput);
+    CHECK(s.message.find("x0[0]") != std::string::npos);
+  }
+  // A cost whose run-time size disagrees with the point: bad input, and no usable solution.
+  {
+    Scalar f;
+    f.kind = Scalar::kBowl;
+    f.n = 2;
+    f.size_override = 3;
+    Vec x = V({1.0, 0.0});
+    const cmc::Summary s = gd.Solve(m, f, &x);
+    CHECK(s.termination == cmc::TerminationType::kInvalidInput);
+    CHECK_FALSE(s.IsSolutionUsable());
+  }
+  // A retraction that may not iterate is invalid options, not "damping exceeded".
+  {
+    cmc::NewtonProjection::Options o;
+    o.max_iterations = 0;
+    cmc::LevenbergMarquardt<> capped;
+    capped.retraction = cmc::NewtonProjection(o);
+    Vec x = V({1.0, 0.0});
+    const cmc::Summary s = capped.Solve(m, Pull(V({-1.0, 2.0})), &x);
+    CHECK(s.termination == cmc::TerminationType::kInvalidInput);
+    CHECK(s.message.find("retraction") != std::string::npos);
+  }
+  // MAX_ITERATIONS counts rejected steps too, and the summary says how many there were.
+  {
+    Res r;
+    r.kind = Res::kRosenbrock;
+    cmc::LevenbergMarquardt<> few;
+    few.options.max_iterations = 3;
+    Vec x = V({-0.1, std::sqrt(1.0 - 0.01)});
+    const cmc::Summary s = few.Solve(m, cmc::SumOfSquares<Res>{r}, &x);
+    INFO(s.FullReport());
+    CHECK(s.termination == cmc::TerminationType::kMaxIterations);
+    CHECK(s.iterations + s.rejected_steps == 3);
+  }
+}
