@@ -62,6 +62,7 @@ if(CMC_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+include(cmake/DocSnippets.cmake)  # the docs' C++ blocks, compiled and run as a test
 if(CMC_BUILD_EXAMPLES)
   add_subdirectory(examples)
 endif()

@@ -19,6 +19,7 @@ list(APPEND cmc_test_sources
   gradient_descent_test.cpp
   main.cpp
   functor_test.cpp
+  derivative_check_test.cpp
   qp_test.cpp)
 # The Hock-Schittkowski expression layer of the benchmark (bench/hs) is tested here too.
 find_package(nlohmann_json 3 QUIET)

@@ -191,7 +191,10 @@ TEST_CASE("bad input: infeasible start is projected; empty sets and NaN are stat
     const cmc::Cmc nan{cmc::Equalities{cmc_test::SqrtFirst{}}};
     Vector<3> x(-1, 0, 0);
     const cmc::Summary s = cmc::GradientDescent<>{}.Solve(nan, cmc_test::PotentialEnergy{}, &x);
-    CHECK(s.termination == cmc::TerminationType::kInfeasibleStart);
+    // Nothing to project from: the failure is the functor's, and the message names it.
+    CHECK(s.termination == cmc::TerminationType::kEvaluationFailed);
+    CHECK(s.message.find("SqrtFirst") != std::string::npos);
+    CHECK_FALSE(s.IsSolutionUsable());
   }
   SECTION("wrong run-time sizes") {
     const cmc::Cmc wrong{cmc::Equalities{cmc::AsDynamic(cmc_test::Sphere<3>{})},

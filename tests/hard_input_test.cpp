@@ -279,8 +279,10 @@ TEST_CASE("constraints and costs scaled by 1e-6 ... 1e6 give the same minimizer"
       cmc::Tolerances tol;
       tol.feasibility = 1e-10 * scale;
       d.gd.options.tolerances = d.lm.options.tolerances = d.trn.options.tolerances = tol;
-      d.gd.options.gradient_tolerance = 1e-9 * scale;
-      d.lm.options.gradient_tolerance = d.trn.options.gradient_tolerance = 1e-10 * scale;
+      // The cost is 0.5 |scale r|^2: its gradient scales with scale^2 (the constraints' scale
+      // does not reach the projected gradient).
+      d.gd.options.gradient_tolerance = 1e-9 * scale * scale;
+      d.lm.options.gradient_tolerance = d.trn.options.gradient_tolerance = 1e-10 * scale * scale;
       Vec x = V({0.6, -0.8});
       const cmc::Summary s = driver == 0   ? Run(d.gd, m, cost, &x)
                              : driver == 1 ? Run(d.lm, m, cost, &x)

@@ -40,9 +40,14 @@ class GradientDescent {
   struct Options {
     int max_iterations = 1000;
     double gradient_tolerance = 1e-9;    // on |Proj_Omega(-B^T grad f)|
-    double function_tolerance = 1e-15;   // relative decrease of f on an accepted step
+    // Stop when an accepted step changes f by at most this times |f|. 0 (the default) is off:
+    // the gradient test ends a solve, and a decrease that f's round-off hides stops it only
+    // when the gradient has stopped shrinking too (see docs/drivers.md).
+    double function_tolerance = 0.0;
     double initial_step_size = 1.0;      // alpha_0 of the first iteration
-    double max_step_size = 1e6;
+    // Cap on the tangent step length alpha |theta| (not on alpha, whose scale is 1 / that of
+    // the cost: a cost times 1e-12 needs alpha ~ 1e12).
+    double max_step_length = 1e6;
     double armijo = 1e-4;                // c in the sufficient-decrease test
     double backtrack = 0.5;              // alpha <- backtrack * alpha on a rejected trial
     double grow = 2.0;                   // alpha_0 = grow * last alpha when BB is not usable
@@ -58,8 +63,8 @@ class GradientDescent {
       if (max_iterations < 0) return fail("max_iterations must be >= 0");
       if (!(gradient_tolerance >= 0.0)) return fail("gradient_tolerance must be >= 0");
       if (!(function_tolerance >= 0.0)) return fail("function_tolerance must be >= 0");
-      if (!(initial_step_size > 0.0 && initial_step_size <= max_step_size))
-        return fail("need 0 < initial_step_size <= max_step_size");
+      if (!(initial_step_size > 0.0)) return fail("initial_step_size must be > 0");
+      if (!(max_step_length > 0.0)) return fail("max_step_length must be > 0");
       if (!(armijo > 0.0 && armijo < 1.0)) return fail("armijo must be in (0, 1)");
       if (!(backtrack > 0.0 && backtrack < 1.0)) return fail("backtrack must be in (0, 1)");
       if (!(grow >= 1.0)) return fail("grow must be >= 1");
@@ -137,10 +142,14 @@ class GradientDescent {
       if (k > options.max_iterations) return finish(TerminationType::kMaxIterations);
 
       const double g2 = gnorm * gnorm;
-      const double round_off = 8.0 * std::numeric_limits<double>::epsilon() * std::abs(f);
+      // Below f's round-off a decrease cannot be measured: such a trial is taken unless f rose
+      // beyond what round-off and the retraction explain, and judged by the gradient it
+      // leaves (after the step) instead of by f.
+      const double round_off = internal::RoundOff(f);
       // A first trial whose decrease could not be measured proves nothing (a Barzilai-Borwein
       // step after an active-set change can be tiny): start from a step that can.
       if (alpha * g2 <= round_off) alpha = std::max(alpha, options.initial_step_size);
+      alpha = std::min(alpha, options.max_step_length / gnorm);
       bool accepted = false;
       bool armijo_failed = false;  // the last trial was evaluated and gave too little decrease
       bool at_round_off = false;
@@ -148,8 +157,8 @@ class GradientDescent {
       int inner = 0;
       RetractionResult r;
       for (int b = 0; b < options.max_backtracks && !accepted; ++b, alpha *= options.backtrack) {
-        // Stationary to machine precision: a trial whose first-order decrease alpha |theta|^2
-        // was at most 2x the round-off of f failed, so no smaller step can show a decrease.
+        // Stationary to machine precision: f refuted a trial whose first-order decrease
+        // alpha |theta|^2 is below its round-off, so no smaller step can show a decrease.
         if (armijo_failed && alpha * g2 <= round_off) {
           at_round_off = true;
           break;
@@ -166,12 +175,18 @@ class GradientDescent {
         }
         ++summary.cost_evaluations;
         if (EvaluateCost(cost, y, &f_new) != EvalStatus::kOk) continue;
-        accepted = f_new <= f - options.armijo * alpha * g2;
+        accepted = alpha * g2 <= round_off
+                       ? internal::UnmeasuredStepAcceptable(f - f_new, f, grad.norm(),
+                                                            (y - *x - v).norm())
+                       : f_new <= f - options.armijo * alpha * g2;
         if (accepted) break;
         armijo_failed = true;
       }
       if (!accepted) {
-        if (at_round_off) return finish(TerminationType::kFunctionTolerance);
+        if (at_round_off)
+          return finish(internal::NoProgress(
+              frame_status, &summary, "no decrease above the round-off of f",
+              TerminationType::kFunctionTolerance));
         return finish(internal::NoProgress(frame_status, &summary,
                                            "no step of the line search decreased f enough"));
       }
@@ -201,7 +216,6 @@ class GradientDescent {
       const double sy = s_k.dot(projected_grad - old_grad);
       alpha = options.spectral_step && same_face && sy > 0.0 ? s_k.squaredNorm() / sy
                                                              : alpha * options.grow;
-      alpha = std::min(alpha, options.max_step_size);
       row.cost = f;
       row.cost_change = f_old - f;
       row.gradient_norm = theta.norm();
@@ -210,8 +224,15 @@ class GradientDescent {
       if (!internal::InvokeCallbacks(row, *x, callbacks...))
         return finish(TerminationType::kUserStop);
       // Relative to f itself, so that scaling the cost changes nothing.
-      if (std::abs(f_old - f) <= options.function_tolerance * std::abs(f_old))
+      if (options.function_tolerance > 0.0 &&
+          std::abs(f_old - f) <= options.function_tolerance * std::abs(f_old))
         return finish(TerminationType::kFunctionTolerance);
+      // A step accepted on a decrease within f's round-off proves nothing about f; it is
+      // progress only if it made the projected gradient smaller.
+      if (row.step_size * g2 <= round_off && !(theta.norm() < gnorm))
+        return finish(internal::NoProgress(frame_status, &summary,
+                                           "f and the gradient stopped decreasing",
+                                           TerminationType::kFunctionTolerance));
     }
   }
 };

@@ -27,7 +27,6 @@ struct GaussNewtonModel {
   // J^T J alone is; the constraint-curvature term (TrustRegionOptions::constraint_curvature)
   // can make the model indefinite across the blocking face, which Convexify handles.
   static constexpr bool kSemidefinite = false;
-  static constexpr bool kExactDecrease = true;  // Decrease() is free of cancellation
 
   template <class M, class Cost>
   EvalStatus Gradient(const M&, const Cost& cost, const typename M::Point& x,

@@ -20,13 +20,14 @@ enum class TerminationType {
   kConvergence,        // stationarity: |Proj_Omega(-B^T grad f)| <= gradient_tolerance (eq. 10)
                        // on the cone of the active, non-degenerate inequalities
   kFunctionTolerance,  // no longer improving (not a stationarity test): an accepted step
-                       // changed f by <= function_tolerance * |f|, or (trust-region
-                       // drivers) moved x by <= step_tolerance * (1 + |x|), or the decrease
-                       // that the last trial step promised was measured to be at the
-                       // round-off level of f (GD: after a rejected trial whose first-order
-                       // decrease alpha |theta|^2 was below it; trust region: when both the
-                       // model's prediction and the best decrease along the projected
-                       // gradient, |theta|^4 / (2 theta^T A theta), are below it)
+                       // changed f by <= function_tolerance * |f| (off by default), or
+                       // (trust-region drivers) moved x by <= step_tolerance * (1 + |x|), or
+                       // f's round-off hides every decrease and the projected gradient
+                       // stopped shrinking (an accepted step within the round-off that did
+                       // not reduce it; GD: a rejected trial whose first-order decrease
+                       // alpha |theta|^2 was below it; trust region: a rejected step whose
+                       // prediction and the best decrease along the projected gradient,
+                       // |theta|^4 / (2 theta^T A theta), are both below it)
   kMaxIterations,      // the iteration cap was reached (GD: accepted steps; trust-region
                        // drivers: accepted and rejected steps together)
   kLineSearchFailed,   // no step gave sufficient decrease with a successful retraction

@@ -28,7 +28,6 @@ namespace internal {
 struct LagrangianNewtonModel {
   static constexpr const char* kName = "trust-region-newton";
   static constexpr bool kSemidefinite = false;
-  static constexpr bool kExactDecrease = false;  // f(x) - f(y): round-off of f
 
   template <class M, class Cost>
   EvalStatus Gradient(const M&, const Cost& cost, const typename M::Point& x,

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <string>
 #include <type_traits>
 #include <utility>
@@ -202,9 +203,25 @@ bool LinearizeWithCost(const M& manifold, const typename M::Point& x, const Tole
   return true;
 }
 
+// f's round-off: a decrease below it cannot be measured.
+inline double RoundOff(double f) {
+  return 8.0 * std::numeric_limits<double>::epsilon() * std::abs(f);
+}
+
+// A step whose first-order decrease is below f's round-off (near a minimizer) cannot be judged
+// by f: it is taken, and judged by the projected gradient it leaves. It is refused only when f
+// rose by more than the round-off and the retraction's normal correction n = y - x - v explain
+// (|grad f| |n|, twice: for tiny v, n is the violation removed at x or left at y, which the
+// model does not see).
+inline bool UnmeasuredStepAcceptable(double actual, double f, double grad_norm,
+                                     double normal_motion) {
+  return actual >= -(RoundOff(f) + 2.0 * grad_norm * normal_motion);
+}
+
 // The status of a driver that found no acceptable step: when the active set at x is
 // degenerate (LICQ fails), say so, since the cone the step was built on may be wrong there.
-inline TerminationType NoProgress(FrameStatus frame_status, Summary* summary, const char* why) {
+inline TerminationType NoProgress(FrameStatus frame_status, Summary* summary, const char* why,
+                                  TerminationType otherwise = TerminationType::kLineSearchFailed) {
   if (frame_status == FrameStatus::kActiveRankDeficient) {
     summary->message = std::string(why) +
                        "; the active constraints at x are dependent or tangent to M (LICQ "
@@ -212,7 +229,7 @@ inline TerminationType NoProgress(FrameStatus frame_status, Summary* summary, co
     return TerminationType::kDegenerate;
   }
   summary->message = why;
-  return TerminationType::kLineSearchFailed;
+  return otherwise;
 }
 
 // Row 0 of the progress table: the feasible start.

@@ -8,6 +8,8 @@
 //                   multiplier would be negative; inactive ones: their linearization)
 //   retract y = R_x(B theta) with the chosen policy (failure = rejection)
 //   ratio   rho = (f(x) - f(y)) / (-(d.theta + 0.5 theta^T A theta)); accept when rho > eta
+//           (a prediction below f's round-off: accept unless f rose beyond it, then require
+//           the projected gradient to shrink)
 //   damping lambda *= max(1/3, 1 - (2 rho - 1)^3) on success, *= nu (nu doubling) on rejection
 // Convexification: the Hessian of the Lagrangian is positive definite at a minimizer only on the
 // face of the blocking constraints, not on the whole tangent space (a bilinear constraint adds
@@ -39,7 +41,10 @@ namespace cmc {
 struct TrustRegionOptions {
   int max_iterations = 200;             // accepted and rejected steps together
   double gradient_tolerance = 1e-10;    // on |Proj_Omega(-B^T grad f)|
-  double function_tolerance = 1e-15;    // relative decrease of f on an accepted step
+  // Stop when an accepted step changes f by at most this times |f|. 0 (the default) is off:
+  // the gradient test ends a solve, and a decrease that f's round-off hides stops it only
+  // when the gradient has stopped shrinking too (see docs/drivers.md).
+  double function_tolerance = 0.0;
   double step_tolerance = 1e-14;        // an accepted |y - x| <= step_tolerance (1 + |x|) stops
   double initial_damping = 1e-6;        // lambda_0, relative to max(1, max diag A)
   double min_damping = 1e-14;           // relative floor
@@ -113,8 +118,6 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
 
 template <class Model, class Retraction>
 class TrustRegionDriver {
-  static constexpr double kRoundOff = 8.0 * std::numeric_limits<double>::epsilon();
-
   // The model's largest decrease along the direction t: |t|^4 / (2 t^T A t), infinite when the
   // model is not convex along it.
   template <class Square, class T>
@@ -260,21 +263,25 @@ class TrustRegionDriver {
       } else {
         ++summary.failed_retractions;
       }
-      const double rho = predicted > 0.0 ? actual / predicted : (actual > 0.0 ? 1.0 : -1.0);
-      if (!(r.ok() && std::isfinite(f_new) && rho > options.min_ratio && actual >= 0.0)) {
-        // A model decrease below the round-off of f cannot be confirmed by any step. That makes
-        // x stationary to machine precision only when the model could not do better anyway:
-        // the prediction of this step and the best decrease along the projected gradient,
-        // |theta_c|^4 / (2 theta_c^T A theta_c), are both below the floor. (A tiny prediction
-        // alone can come from heavy damping or a step blocked by a nearly active constraint.)
-        // The floor counts the round-off of f and what the retraction's own feasibility error
-        // (|grad f| times the violation it leaves) can move f by.
-        // (A model whose Decrease is free of cancellation, Gauss-Newton's, measures decreases
-        // far below the round-off of f: only the retraction's part of the floor applies.)
-        const double floor = (Model::kExactDecrease ? 0.0 : kRoundOff * std::abs(f)) +
-                             10.0 * grad.norm() * r.violation;
-        if (r.ok() && predicted <= floor && CauchyDecrease(A, theta_cone) <= floor)
-          return finish(TerminationType::kFunctionTolerance);
+      // Near a minimizer a Newton step's predicted decrease sinks below f's round-off, where
+      // rho is noise: such a step is taken when f did not rise beyond what round-off and the
+      // retraction explain, and judged by the gradient it leaves (below), rather than
+      // rejected into ever larger damping.
+      const bool unmeasured = predicted <= RoundOff(f);
+      const double rho = predicted > 0.0 ? actual / predicted : (actual >= 0.0 ? 1.0 : -1.0);
+      const bool acceptable =
+          r.ok() && std::isfinite(f_new) &&
+          (unmeasured ? UnmeasuredStepAcceptable(actual, f, grad.norm(), (y - *x - v).norm())
+                      : rho > options.min_ratio && actual >= 0.0);
+      if (!acceptable) {
+        // An unmeasured step that f refuted: x is stationary to machine precision when the
+        // model could not do better anyway, i.e. the best decrease along the projected
+        // gradient, |theta_c|^4 / (2 theta_c^T A theta_c), is below the round-off too. (A tiny
+        // prediction alone can come from heavy damping or a step blocked by a nearly active
+        // constraint.)
+        if (r.ok() && unmeasured && CauchyDecrease(A, theta_cone) <= RoundOff(f))
+          return finish(NoProgress(frame_status, &summary, "no decrease above the round-off of f",
+                                   TerminationType::kFunctionTolerance));
         ++summary.rejected_steps;
         lambda = std::max(lambda * nu, options.min_damping * scale);
         nu *= 2.0;
@@ -283,7 +290,7 @@ class TrustRegionDriver {
       if (!r.exact()) ++summary.inexact_retractions;
 
       // Accepted.
-      const double t = 2.0 * rho - 1.0;
+      const double t = unmeasured ? 1.0 : 2.0 * rho - 1.0;  // an unmeasured step: as rho = 1
       lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - t * t * t),
                         options.min_damping * scale);
       nu = 2.0;
@@ -297,6 +304,7 @@ class TrustRegionDriver {
       inner = 0;
       summary.max_violation = std::max(summary.max_violation, r.violation);
       const double f_old = f;
+      const double gnorm_old = theta_cone.norm();
       *x = y;
       ++summary.iterations;
       if (!linearize()) {
@@ -313,10 +321,16 @@ class TrustRegionDriver {
       if (theta_cone.norm() <= options.gradient_tolerance)
         return finish(TerminationType::kConvergence);
       // Relative to f itself (not max(1, |f|)), so that scaling the cost changes nothing.
-      if (std::abs(f_old - f) <= options.function_tolerance * std::abs(f_old))
+      if (options.function_tolerance > 0.0 &&
+          std::abs(f_old - f) <= options.function_tolerance * std::abs(f_old))
         return finish(TerminationType::kFunctionTolerance);
       if (row.step_norm <= options.step_tolerance * (1.0 + x->norm()))
         return finish(TerminationType::kFunctionTolerance);
+      // A step whose decrease is below f's round-off proves nothing about f; it is progress
+      // only if it made the projected gradient smaller.
+      if (unmeasured && !(theta_cone.norm() < gnorm_old))
+        return finish(NoProgress(frame_status, &summary, "f and the gradient stopped decreasing",
+                                 TerminationType::kFunctionTolerance));
     }
   }
 };
