@@ -69,3 +69,6 @@ cmc_warnings(cmc_fuzz)
 if(CMC_BUILD_TESTS)
   add_test(NAME fuzz_short COMMAND cmc_fuzz --solves 300 --seed 1)
 endif()
+
+# The planar-chain trajectory benchmark beside IPOPT (docs/chain.md).
+add_subdirectory(chain)

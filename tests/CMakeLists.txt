@@ -13,7 +13,9 @@ if(NLopt_FOUND)
 endif()
 list(APPEND cmc_test_sources
   manifold_test.cpp
+  chain_problem_test.cpp
   hard_input_test.cpp
+  sparse_component_test.cpp
   problem_test.cpp
   drivers_test.cpp
   gradient_descent_test.cpp

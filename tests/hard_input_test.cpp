@@ -23,7 +23,12 @@ using VecT = cmc::Vector<cmc::Dynamic, T>;
 // The equalities: the unit circle in the first two coordinates (times `scale`), or none.
 struct Eq {
   static constexpr int kInputSize = cmc::Dynamic, kOutputSize = cmc::Dynamic;
-  enum Kind { kNone, kCircle } kind = kNone;
+  enum Kind {
+    kNone,
+    kCircle,  // x_0^2 + x_1^2 = 1
+    kSphere,  // x_0^2 + x_1^2 + x_2^2 = 1
+    kEmpty,   // x_0^2 + 1 = 0: no solution
+  } kind = kNone;
   int n = 2;
   double scale = 1.0;
   int input_size() const { return n; }
@@ -31,6 +36,8 @@ struct Eq {
   template <class T>
   bool operator()(const VecT<T>& x, VecT<T>& h) const {
     if (kind == kCircle) h[0] = scale * (x[0] * x[0] + x[1] * x[1] - 1.0);
+    if (kind == kSphere) h[0] = scale * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2] - 1.0);
+    if (kind == kEmpty) h[0] = scale * (x[0] * x[0] + 1.0);
     return true;
   }
 };
@@ -43,12 +50,14 @@ struct Ineq {
     kYAtMostM1,    // y <= -1: meets the unit circle only at (0, -1)
     kFlatZ,        // 1e-6 z >= 0 in 3-D: a constraint with a tiny gradient
     kX1NonNeg,     // x_1 >= 0
+    kX2NonNeg,     // x_2 >= 0
+    kTriangle,     // x_0 >= 0, x_1 >= 0, x_0 + x_1 <= 1
     kUnwritten,    // writes no output: a user bug
   } kind = kBox;
   int n = 2;
   double scale = 1.0;
   int input_size() const { return n; }
-  int output_size() const { return kind == kBox ? 4 : 1; }
+  int output_size() const { return kind == kBox ? 4 : kind == kTriangle ? 3 : 1; }
   template <class T>
   bool operator()(const VecT<T>& x, VecT<T>& g) const {
     switch (kind) {
@@ -61,6 +70,12 @@ struct Ineq {
       case kYAtMostM1: g[0] = scale * (-1.0 - x[1]); break;
       case kFlatZ: g[0] = scale * 1e-6 * x[2]; break;
       case kX1NonNeg: g[0] = scale * x[1]; break;
+      case kX2NonNeg: g[0] = scale * x[2]; break;
+      case kTriangle:
+        g[0] = scale * x[0];
+        g[1] = scale * x[1];
+        g[2] = scale * (1.0 - x[0] - x[1]);
+        break;
       case kUnwritten: break;
     }
     return true;
@@ -462,5 +477,67 @@ TEST_CASE("diagnostics name the cause", "[hard][diagnostics]") {
     INFO(s.FullReport());
     CHECK(s.termination == cmc::TerminationType::kMaxIterations);
     CHECK(s.iterations + s.rejected_steps == 3);
+  }
+}
+
+TEST_CASE("the feasible start survives symmetric and far starts; an empty set says so",
+          "[hard][start]") {
+  const cmc::NewtonProjection newton;
+  SECTION("the half-sphere from (0, 0, -2), where every point of the equator is nearest") {
+    // J_h at x0 points straight down, so the Newton step stays on the z axis, where the set
+    // is not: the projection must leave the symmetry axis by itself.
+    const Manifold m = Make(Eq::kSphere, Ineq::kX2NonNeg, 3);
+    Vec y;
+    const cmc::RetractionResult r = m.Project(newton, V({0.0, 0.0, -2.0}), &y);
+    INFO(cmc::ToString(r.status) << " y " << y.transpose());
+    REQUIRE(r.ok());
+    CHECK(m.MaxViolation(y) <= 1e-10);
+    CHECK(std::abs(y[2]) <= 1e-8);  // on the equator: the nearest points
+    CHECK((y - V({0.0, 0.0, -2.0})).norm() <= std::sqrt(5.0) + 1e-8);
+    // The drivers start from it (docs/drivers.md's example).
+    Scalar f;
+    f.kind = Scalar::kDown;
+    cmc::GradientDescent<> gd;
+    Vec x = V({0.0, 0.0, -2.0});
+    const cmc::Summary s = Run(gd, m, f, &x);
+    INFO(s.FullReport());
+    CHECK(s.IsSolutionUsable());
+    CHECK(s.start_projected);
+  }
+  SECTION("an empty set is told apart from a stall") {
+    const Manifold m = Make(Eq::kEmpty, Ineq::kX1NonNeg, 2);
+    for (const Vec& x0 : {V({0.0, 1.0}), V({3.0, -2.0}), V({1e6, 1.0})}) {
+      Vec y = V({7.0, 7.0});
+      const cmc::RetractionResult r = m.Project(newton, x0, &y);
+      INFO(x0.transpose() << ": " << cmc::ToString(r.status));
+      CHECK(r.status == cmc::RetractionStatus::kInfeasible);
+      CHECK(y == V({7.0, 7.0}));  // untouched on failure
+    }
+    Scalar f;
+    f.kind = Scalar::kBowl;
+    f.n = 2;
+    Vec x = V({0.5, 0.5});
+    const cmc::Summary s = cmc::GradientDescent<>{}.Solve(m, f, &x);
+    CHECK(s.termination == cmc::TerminationType::kInfeasibleStart);
+    CHECK(s.message.find("empty set") != std::string::npos);
+    CHECK_FALSE(s.IsSolutionUsable());
+  }
+  SECTION("a triangle from up to 1e12 away: the projection is the nearest vertex or edge") {
+    const Manifold m = Make(Eq::kNone, Ineq::kTriangle, 2);
+    for (double t : {1e2, 1e4, 1e8, 1e12}) {
+      // (t, t) -> (0.5, 0.5) on the long edge; (-t, -t) -> (0, 0); (1 + t, -2t) -> (1, 0),
+      // in the normal cone of that vertex.
+      const Vec starts[3] = {V({t, t}), V({-t, -t}), V({1.0 + t, -2.0 * t})};
+      const Vec nearest[3] = {V({0.5, 0.5}), V({0.0, 0.0}), V({1.0, 0.0})};
+      for (int k = 0; k < 3; ++k) {
+        Vec y;
+        const cmc::RetractionResult r = m.Project(newton, starts[k], &y);
+        INFO("t " << t << " start " << k << ": " << cmc::ToString(r.status) << " y "
+                  << y.transpose());
+        REQUIRE(r.ok());
+        CHECK(m.MaxViolation(y) <= 1e-10);
+        CHECK((y - nearest[k]).norm() <= 1e-6);
+      }
+    }
   }
 }

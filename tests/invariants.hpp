@@ -163,14 +163,13 @@ void CheckInvariants(const M& m, const typename M::Point& x, std::mt19937& rng,
     Point yt;
     const cmc::RetractionResult r = m.Retract(policy, frame, v, &yt);
     INFO("step " << v.transpose() << " status " << cmc::ToString(r.status));
-    if (scale < 0.5) {  // small and moderate steps must succeed, certified
-      REQUIRE(r.ok());
-      CHECK(r.exact());
-    }
+    if (scale < 0.5) REQUIRE(r.ok());  // small and moderate steps must succeed
     if (!r.ok()) continue;
     CHECK(m.MaxViolation(yt) <= tol.feasibility);
-    // kInexact promises feasibility only (a large step whose projection did not settle).
-    if (r.exact()) CHECK(ProjectionOptimality(m, yt, Point(x + v)) <= 1e-6 * (1.0 + v.norm()));
+    // Small and moderate steps land at the projection (to 1e-6, whatever the status says:
+    // SLSQP certifies to 1e-10); a large step that ends kInexact promises feasibility only.
+    if (scale < 0.5 || r.exact())
+      CHECK(ProjectionOptimality(m, yt, Point(x + v)) <= 1e-6 * (1.0 + v.norm()));
   }
 }
 

@@ -178,7 +178,9 @@ TEST_CASE("slsqp: projection onto an empty set fails and leaves y untouched",
   CHECK_FALSE(r.ok());
   CHECK(y == Vector<3>::Constant(5.0));
   CHECK(r.violation > 0.5);
-  CHECK(r.iterations <= cmc::SlsqpProjection::Options{}.max_evaluations + 10);
+  // The caps: NLopt's evaluations over all runs, plus each run's Gauss-Newton polishing steps.
+  const cmc::SlsqpProjection::Options o;
+  CHECK(r.iterations <= o.max_evaluations + (o.max_restarts + 1) * (o.polish_steps + 1));
 }
 
 TEST_CASE("slsqp: NaN and false functors are kEvaluationFailed", "[slsqp][bad-input]") {

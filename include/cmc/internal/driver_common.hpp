@@ -228,7 +228,8 @@ inline TerminationType NoProgress(FrameStatus frame_status, Summary* summary, co
                        "fails), so x may or may not be stationary";
     return TerminationType::kDegenerate;
   }
-  summary->message = why;
+  // (A stop that is not a failure keeps the solve free of allocations: no message.)
+  if (otherwise != TerminationType::kFunctionTolerance) summary->message = why;
   return otherwise;
 }
 

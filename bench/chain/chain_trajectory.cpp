@@ -1,0 +1,261 @@
+// chain_trajectory: the scalable chain benchmark (bench/chain/chain_problem.hpp,
+// docs/chain.md). Builds the chain of L links over K knots, checks that the initial guess is
+// feasible, solves it with one solver and writes one JSON document.
+//
+//   chain_trajectory --links 5 --knots 100 --solver ipopt --threads 1 --json out.json
+//
+// JSON: {"problem": {variables, equality_rows, inequality_rows, components,
+// manifold_dimension, ...}, "results": [{solver, threads, status, iterations, time_s,
+// time_per_iteration_s, linearize_time_s, step_time_s, retract_time_s, cost, max_violation,
+// max_iterate_violation, ...}]}; a field that a solver does not measure is null.
+// Exit codes: 0 solved, 1 not solved (or bad arguments), 2 solver not available.
+//
+// A solver is one function with the signature of SolveFn, listed in kSolvers. `--solver cmc`
+// is that slot, waiting for the sparse LM.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "chain_problem.hpp"
+#include "ipopt_adapter.hpp"
+
+namespace {
+
+struct Args {
+  int links = 5, knots = 10, threads = 1;
+  std::string solver = "ipopt", json;
+  int print_level = 0, max_iter = 3000;
+  double max_cpu_time = 3600.0;
+};
+
+/// One row of "results". std::nullopt is written as null.
+struct ResultRow {
+  std::string solver, status;
+  int threads = 1;
+  bool converged = false;
+  std::optional<int> iterations;
+  std::optional<double> time_s, time_per_iteration_s, linearize_time_s, step_time_s,
+      retract_time_s, cost, max_violation, max_iterate_violation;
+  // Solver-specific extras, already formatted as JSON values.
+  std::vector<std::pair<std::string, std::string>> extra;
+};
+
+/// Fills `row` and returns true when the solver ran (whatever its status); false with `why`
+/// when it is not available.
+using SolveFn = bool (*)(const chain::Chain&, const Args&, ResultRow* row, std::string* why);
+
+std::string Number(std::optional<double> v) {
+  if (!v || !std::isfinite(*v)) return "null";
+  char b[32];
+  std::snprintf(b, sizeof b, "%.9g", *v);
+  return b;
+}
+std::string Quote(const std::string& s) {
+  std::string out = "\"";
+  for (char ch : s) {
+    if (ch == '"' || ch == '\\') out += '\\';
+    out += ch;
+  }
+  return out + "\"";
+}
+
+bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
+  chain::IpoptSettings s;
+  s.print_level = a.print_level;
+  s.max_iter = a.max_iter;
+  s.max_cpu_time = a.max_cpu_time;
+  const chain::IpoptRun run =
+      chain::SolveWithIpopt(c.problem, &c.hessians, c.problem.initial_point(), s);
+  row->solver = "ipopt";
+  row->threads = 1;  // IPOPT 3.11 with sequential MUMPS: one thread whatever --threads says
+  row->status = run.status;
+  row->converged = run.success;
+  row->iterations = run.iterations;
+  row->time_s = run.time_s;
+  row->time_per_iteration_s = run.time_s / std::max(run.iterations, 1);
+  row->cost = run.cost;
+  row->max_violation = run.max_violation;
+  row->max_iterate_violation = run.max_iterate_violation;
+  const Eigen::Vector2d tip = chain::TipPosition(c, run.x, c.options.knots - 1);
+  row->extra = {
+      {"cpu_time_s", Number(run.cpu_time_s)},
+      {"max_iterate_inf_pr", Number(run.max_iterate_inf_pr)},
+      {"checked_iterates", std::to_string(run.checked_iterates)},
+      {"restoration_iterations", std::to_string(run.restoration_iterations)},
+      {"hessian", Quote(run.difference_hessian_factors == 0 ? "exact (nested AD per factor)"
+                                                            : "exact AD + differences")},
+      {"difference_hessian_factors", std::to_string(run.difference_hessian_factors)},
+      {"jacobian_nonzeros", std::to_string(run.jacobian_nonzeros)},
+      {"hessian_nonzeros", std::to_string(run.hessian_nonzeros)},
+      {"tip_x", Number(tip[0])},
+      {"tip_y", Number(tip[1])},
+      {"linear_solver", Quote(s.linear_solver)},
+      {"tol", Number(s.tol)},
+  };
+  return true;
+}
+
+// The slot for cmc's sparse trust-region LM: fill `row` from its Summary
+// (iterations, the three phase times, cost, MaxViolation of the result and the largest
+// violation over the iterates its callback saw) and return true.
+bool SolveCmc(const chain::Chain&, const Args&, ResultRow*, std::string* why) {
+  *why =
+      "--solver cmc is not available yet: cmc's sparse trust-region LM over cmc::Problem is "
+      "planned";
+  return false;
+}
+
+const std::pair<const char*, SolveFn> kSolvers[] = {{"ipopt", SolveIpopt}, {"cmc", SolveCmc}};
+
+void Usage() {
+  std::fprintf(stderr,
+               "usage: chain_trajectory [--links L] [--knots K] [--solver ipopt|cmc] "
+               "[--threads T] [--json FILE] [--print-level N] [--max-iter N] "
+               "[--max-cpu-time S]\n");
+}
+
+bool Parse(int argc, char** argv, Args* a) {
+  for (int i = 1; i < argc; ++i) {
+    const std::string k = argv[i];
+    if (k == "--help" || k == "-h") return false;
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "chain_trajectory: %s needs a value\n", k.c_str());
+      return false;
+    }
+    const char* v = argv[++i];
+    char* end = nullptr;
+    auto integer = [&](int* out) {
+      const long n = std::strtol(v, &end, 10);
+      if (*end != '\0' || n < 0) return false;
+      *out = static_cast<int>(n);
+      return true;
+    };
+    bool ok = true;
+    if (k == "--links") ok = integer(&a->links);
+    else if (k == "--knots") ok = integer(&a->knots);
+    else if (k == "--threads") ok = integer(&a->threads) && a->threads >= 1;
+    else if (k == "--solver") a->solver = v;
+    else if (k == "--json") a->json = v;
+    else if (k == "--print-level") ok = integer(&a->print_level);
+    else if (k == "--max-iter") ok = integer(&a->max_iter);
+    else if (k == "--max-cpu-time") a->max_cpu_time = std::strtod(v, &end), ok = *end == '\0';
+    else {
+      std::fprintf(stderr, "chain_trajectory: unknown option %s\n", k.c_str());
+      return false;
+    }
+    if (!ok) {
+      std::fprintf(stderr, "chain_trajectory: bad value for %s: %s\n", k.c_str(), v);
+      return false;
+    }
+  }
+  return true;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Args a;
+  if (!Parse(argc, argv, &a)) {
+    Usage();
+    return 1;
+  }
+  SolveFn solve = nullptr;
+  for (const auto& s : kSolvers) {
+    if (a.solver == s.first) solve = s.second;
+  }
+  if (solve == nullptr) {
+    std::fprintf(stderr, "chain_trajectory: unknown solver '%s' (ipopt or cmc)\n", a.solver.c_str());
+    return 1;
+  }
+
+  chain::ChainOptions o;
+  o.links = a.links;
+  o.knots = a.knots;
+  const auto t0 = std::chrono::steady_clock::now();
+  const chain::Chain c = chain::BuildChain(o);
+  const double build_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (!c.error.empty()) {
+    std::fprintf(stderr, "chain_trajectory: %s\n", c.error.c_str());
+    return 1;
+  }
+  const chain::ChainCounts n = chain::MeasuredCounts(c.problem);
+  const Eigen::VectorXd x0 = c.problem.initial_point();
+  const double v0 = c.problem.MaxViolation(x0);
+  cmc::CostEvaluation costs;
+  c.problem.EvaluateCosts(x0, &costs, false);
+  std::printf("chain L=%d K=%d: %ld variables, %ld equality rows, %ld inequality rows, "
+              "%ld components, manifold dimension %ld; built in %.3f s\n",
+              a.links, a.knots, n.variables, n.equality_rows, n.inequality_rows, n.components,
+              n.manifold_dimension, build_s);
+  std::printf("initial guess: max violation %.2e, cost %.6g\n", v0, costs.cost);
+  if (!(n == chain::ExpectedCounts(a.links, a.knots))) {
+    std::fprintf(stderr, "chain_trajectory: the counts differ from docs/chain.md's formulas\n");
+    return 1;
+  }
+
+  ResultRow row;
+  row.threads = a.threads;
+  std::string why;
+  if (!solve(c, a, &row, &why)) {
+    std::fprintf(stderr, "chain_trajectory: %s\n", why.c_str());
+    return 2;
+  }
+  if (a.solver == "ipopt" && a.threads != 1) {
+    std::printf("note: ipopt runs on one thread; --threads %d ignored\n", a.threads);
+  }
+  std::printf("%s: %s, %s iterations, %s s (%s s/iteration), cost %s, max violation %s, "
+              "max iterate violation %s\n",
+              row.solver.c_str(), row.status.c_str(),
+              row.iterations ? std::to_string(*row.iterations).c_str() : "?",
+              Number(row.time_s).c_str(), Number(row.time_per_iteration_s).c_str(),
+              Number(row.cost).c_str(), Number(row.max_violation).c_str(),
+              Number(row.max_iterate_violation).c_str());
+
+  if (!a.json.empty()) {
+    std::FILE* f = std::fopen(a.json.c_str(), "w");
+    if (f == nullptr) {
+      std::fprintf(stderr, "chain_trajectory: cannot write %s\n", a.json.c_str());
+      return 1;
+    }
+    std::fprintf(f, "{\n  \"benchmark\": \"chain_trajectory\",\n  \"problem\": {\n");
+    std::fprintf(f,
+                 "    \"links\": %d,\n    \"knots\": %d,\n    \"variables\": %ld,\n"
+                 "    \"equality_rows\": %ld,\n    \"inequality_rows\": %ld,\n"
+                 "    \"components\": %ld,\n    \"manifold_dimension\": %ld,\n"
+                 "    \"cost_rows\": %ld,\n    \"initial_cost\": %s,\n"
+                 "    \"initial_max_violation\": %s\n  },\n",
+                 a.links, a.knots, n.variables, n.equality_rows, n.inequality_rows, n.components,
+                 n.manifold_dimension, n.cost_rows, Number(costs.cost).c_str(),
+                 Number(v0).c_str());
+    std::fprintf(f, "  \"results\": [\n    {\n");
+    std::vector<std::pair<std::string, std::string>> fields = {
+        {"solver", Quote(row.solver)},
+        {"threads", std::to_string(row.threads)},
+        {"status", Quote(row.status)},
+        {"converged", row.converged ? "true" : "false"},
+        {"iterations", row.iterations ? std::to_string(*row.iterations) : "null"},
+        {"time_s", Number(row.time_s)},
+        {"time_per_iteration_s", Number(row.time_per_iteration_s)},
+        {"linearize_time_s", Number(row.linearize_time_s)},
+        {"step_time_s", Number(row.step_time_s)},
+        {"retract_time_s", Number(row.retract_time_s)},
+        {"cost", Number(row.cost)},
+        {"max_violation", Number(row.max_violation)},
+        {"max_iterate_violation", Number(row.max_iterate_violation)},
+    };
+    fields.insert(fields.end(), row.extra.begin(), row.extra.end());
+    for (std::size_t i = 0; i < fields.size(); ++i) {
+      std::fprintf(f, "      %s: %s%s\n", Quote(fields[i].first).c_str(),
+                   fields[i].second.c_str(), i + 1 < fields.size() ? "," : "");
+    }
+    std::fprintf(f, "    }\n  ]\n}\n");
+    std::fclose(f);
+  }
+  return row.converged ? 0 : 1;
+}

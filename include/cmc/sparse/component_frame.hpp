@@ -1,0 +1,291 @@
+// cmc/sparse/component_frame.hpp: one constraint-connected component of a cmc::Problem at a
+// point, as the sparse drivers see it: h, g and their sparse Jacobians, an orthonormal basis B
+// of null(J_h), every inequality in tangent coordinates, the active set and the cone. It is the
+// sparse counterpart of cmc::TangentSpace (cmc/tangent_space.hpp), with the same meaning for
+// every field and status, at component size (hundreds of variables and rows).
+//
+//   cmc::sparse::ComponentFrame frame;                  // buffers, reused: one per component
+//   cmc::FrameStatus s = cmc::sparse::Linearize(problem, c, y, cmc::Tolerances{}, &frame);
+//   if (cmc::IsUsable(s)) {
+//     Eigen::VectorXd d = -cmc::sparse::ToTangent(frame, grad_f);        // B^T grad f
+//     Eigen::VectorXd theta;
+//     cmc::sparse::ProjectOntoCone(&frame, d, &theta);  // steepest feasible descent (eq. 10)
+//     Eigen::VectorXd v = cmc::sparse::ToAmbient(frame, theta);          // B theta
+//   }
+//
+// How B is built, and why it is orthonormal. The split J_h = [J_B J_N] of
+// cmc/sparse/variable_reduction.hpp (a sparse LU of J_h^T with threshold pivoting) gives
+// Z = P^T [-J_B^-1 J_N; I], a basis of null(J_h) for a few hundred microseconds at knot size.
+// Z is not orthonormal (Z^T Z = I + W^T W, W = J_B^-1 J_N). B = Z R^-1 with R from a Cholesky
+// QR of Z, done twice (CholeskyQR2: the second pass removes the eps cond(Z)^2 loss of the
+// first, and its Gram certifies the result). Measured at a 24-link planar knot (N = 421,
+// m = 349 or 373, n = 72 or 48; tests/sparse_component_test.cpp "[timing]", 2 loaded cores):
+// LU 0.23-0.35 ms, Z 0.07-0.11 ms, CholeskyQR2 0.4-0.5 ms (n = 48) and 0.8-1.0 ms (n = 72),
+// the whole Linearize 0.9-2.0 ms; a dense Householder QR of J_h^T with its thin Q costs
+// 7.6-10.7 ms on the same runs (5-7x more). The O(N n^2) Gram products are the largest part;
+// they are blocked by 64 rows (TransposeProduct), 4-5x faster here than one Eigen product.
+// With B orthonormal, every consumer keeps the dense path's contract unchanged:
+// Keeping Z and its metric I + W^T W instead would save the triangular solves (about a third
+// of the orthonormalization) but push a metric into each of those places and into every
+// driver; it does not pay at n ~ 30-70.
+//
+// Status (cmc::FrameStatus, the dense path's): kEvaluationFailed when a factor fails (false,
+// NaN, Inf); kEqualityRankDeficient when the LU finds a dependent equality gradient (m > n
+// included) or when |J_h B| is above sqrt(eps) |J_h| (the split was too ill conditioned to
+// trust); kActiveRankDeficient when active gradients are degenerate or dependent; else kOk.
+//
+// Thread use: Linearize writes only into the frame; one frame per component and thread.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/QR>
+#include <Eigen/SparseCore>
+
+#include "cmc/cone_projection.hpp"
+#include "cmc/problem.hpp"
+#include "cmc/qp_status.hpp"
+#include "cmc/sparse/variable_reduction.hpp"
+#include "cmc/tangent_space.hpp"
+#include "cmc/tolerances.hpp"
+#include "cmc/types.hpp"
+
+namespace cmc::sparse {
+
+/// Options of the linearization that are not tolerances.
+struct FrameOptions {
+  // Threshold partial pivoting of the LU (|L| <= 1 / pivot_threshold); in (0, 1].
+  double pivot_threshold = 0.1;
+  // Cholesky-QR passes for B: 2 gives B^T B = I to round-off (what drivers get); 1 leaves
+  // |B^T B - I| ~ eps cond(Z)^2 (1e-12 at knot size) for half the dense work, which the
+  // retraction's inner iterates use: there only span(B) decides the answer, and a metric off by
+  // that much changes each Newton step by a relative 1e-12.
+  int orthonormalization_passes = 2;
+  // Check |J_h B| <= 1.5e-8 (1 + |J_h|) (a sparse-dense product). The retraction's iterates
+  // skip it: their answer is certified by the constraint values themselves.
+  bool check_product = true;
+};
+
+/// A component at its point y. Field names follow cmc::TangentSpace.
+struct ComponentFrame {
+  int component = -1;
+  Eigen::VectorXd y;                    // the component's point (Problem::GatherComponent)
+  ComponentEvaluation eval;             // h, g, J_h_x, J_g_x (CSR, pattern fixed at Finalize)
+  VariableReduction reduction;          // J_h = [J_B J_N] (LU of J_h^T): basic / non-basic
+  Eigen::MatrixXd basis;                // B, N x n, orthonormal, J_h B = 0
+  Eigen::MatrixXd null_space;           // Z = P^T [-J_B^-1 J_N; I], same span (B = Z R^-1)
+  Eigen::MatrixXd tangent_rows;         // T = J_g B: every inequality in tangent coordinates
+  Eigen::VectorXd gradient_norms;       // |grad g_i|
+  std::vector<int> active;              // g_i <= active |T_i|, not degenerate, increasing
+  std::vector<int> degenerate;          // active with |T_i| < degenerate |grad g_i|
+  Eigen::MatrixXd cone;                 // K = T(active, :)
+  FlagList<Dynamic> cone_working_set;   // warm start of the cone QP (by entry of `active`)
+  Eigen::VectorXd cone_multipliers;     // of the last ProjectOntoCone, >= 0
+  FrameStatus status = FrameStatus::kEvaluationFailed;
+  Eigen::MatrixXd gram_;                // scratch of the orthonormalization
+
+  const Eigen::VectorXd& h() const { return eval.h; }
+  const Eigen::VectorXd& g() const { return eval.g; }
+  int ambient_size() const { return static_cast<int>(y.size()); }
+  int tangent_size() const { return static_cast<int>(basis.cols()); }
+};
+
+namespace internal {
+
+// out = A^T C for tall A, C (N x a, N x c, N in the hundreds), by blocks of 64 rows: measured
+// 4-5x faster on this machine than one Eigen product with the long inner dimension, whose cache
+// blocking Eigen sizes poorly for these shapes.
+inline void TransposeProduct(const Eigen::MatrixXd& A, const Eigen::MatrixXd& C,
+                             Eigen::MatrixXd* out) {
+  out->setZero(A.cols(), C.cols());
+  for (Eigen::Index r = 0; r < A.rows(); r += 64) {
+    const Eigen::Index k = std::min<Eigen::Index>(64, A.rows() - r);
+    out->noalias() += A.middleRows(r, k).transpose() * C.middleRows(r, k);
+  }
+}
+
+// B = Z R^-1 by CholeskyQR2; false when a Gram matrix has no Cholesky factor (Z numerically
+// rank-deficient, which Z = [W; I] only is when W overflows) or B^T B is not I to 1e-12.
+inline bool Orthonormalize(const Eigen::MatrixXd& Z, Eigen::MatrixXd* B, Eigen::MatrixXd* gram,
+                           int passes = 2) {
+  const Eigen::Index d = Z.cols();
+  *B = Z;
+  if (d == 0) return true;
+  for (int pass = 0; pass < passes; ++pass) {
+    TransposeProduct(*B, *B, gram);  // B^T B
+    // The second Gram is I + E with |E| ~ eps cond(Z)^2: the first pass's loss. The second
+    // pass leaves O(|E|^2 + eps), so |E| <= 1e-4 certifies B^T B = I without a third product.
+    if (pass == 1) {
+      double e = 0.0;
+      for (Eigen::Index j = 0; j < d; ++j)
+        for (Eigen::Index i = j; i < d; ++i)
+          e = std::max(e, std::abs((*gram)(i, j) - (i == j ? 1.0 : 0.0)));
+      if (!(e <= 1e-4)) return false;
+    }
+    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(*gram);  // in place
+    if (llt.info() != Eigen::Success) return false;
+    llt.matrixU().solveInPlace<Eigen::OnTheRight>(*B);  // B <- B L^-T
+  }
+  return B->allFinite();
+}
+
+// Largest row norm of a sparse row-major matrix (for the |J B| sanity test).
+inline double FrobeniusNorm(const Eigen::SparseMatrix<double, Eigen::RowMajor>& J) {
+  return J.norm();
+}
+
+}  // namespace internal
+
+namespace internal {
+
+// The split, B and T for a frame whose y and eval (with Jacobians) are already set.
+inline FrameStatus ReduceEqualities(const Tolerances& tol, ComponentFrame* f,
+                                    const FrameOptions& options) {
+  const int N = static_cast<int>(f->y.size());
+  const int nh = static_cast<int>(f->eval.h.size());
+  const int ng = static_cast<int>(f->eval.g.size());
+  f->active.clear();
+  f->degenerate.clear();
+  const ReductionStatus rs =
+      f->reduction.Compute(f->eval.J_h_x, tol.rank, options.pivot_threshold);
+  if (rs == ReductionStatus::kNonFinite) return f->status = FrameStatus::kEvaluationFailed;
+  if (rs != ReductionStatus::kOk) return f->status = FrameStatus::kEqualityRankDeficient;
+  if (nh == 0) {
+    f->null_space.setIdentity(N, N);
+    f->basis.setIdentity(N, N);
+  } else {
+    f->reduction.NullSpace(&f->null_space);
+    if (!Orthonormalize(f->null_space, &f->basis, &f->gram_, options.orthonormalization_passes))
+      return f->status = FrameStatus::kEqualityRankDeficient;
+    // The split is exact in exact arithmetic; round-off in J_B^-1 grows with its condition,
+    // which threshold pivoting bounds only loosely. Check the product itself.
+    if (options.check_product) {
+      f->tangent_rows.noalias() = f->eval.J_h_x * f->basis;  // (as scratch)
+      if (!(f->tangent_rows.norm() <= 1.5e-8 * (1.0 + FrobeniusNorm(f->eval.J_h_x))))
+        return f->status = FrameStatus::kEqualityRankDeficient;
+    }
+  }
+  f->tangent_rows.noalias() = f->eval.J_g_x * f->basis;
+  f->gradient_norms.resize(ng);
+  for (int i = 0; i < ng; ++i) f->gradient_norms[i] = f->eval.J_g_x.row(i).norm();
+  return f->status = FrameStatus::kOk;
+}
+
+}  // namespace internal
+
+/// Evaluates component c at its point y and builds J_h, the split, B and T (no active set).
+/// The retraction calls this at each of its iterates; Linearize adds the cone.
+inline FrameStatus LinearizeEqualities(const Problem& problem, int c,
+                                       const Eigen::Ref<const Eigen::VectorXd>& y,
+                                       const Tolerances& tol, ComponentFrame* f,
+                                       const FrameOptions& options = {}) {
+  f->component = c;
+  f->y = y;
+  if (problem.EvaluateComponentLocal(c, y, &f->eval, true) != EvalStatus::kOk) {
+    f->active.clear();
+    f->degenerate.clear();
+    return f->status = FrameStatus::kEvaluationFailed;
+  }
+  return internal::ReduceEqualities(tol, f, options);
+}
+
+/// The component at y (paper eq. 3-8): LinearizeEqualities, then the active set, the
+/// degenerate rows and the cone, with the dense path's tests (cmc/tangent_space.hpp). Keeps the
+/// cone warm start already in *f (matched by constraint index).
+inline FrameStatus Linearize(const Problem& problem, int c,
+                             const Eigen::Ref<const Eigen::VectorXd>& y, const Tolerances& tol,
+                             ComponentFrame* f, const FrameOptions& options = {}) {
+  const std::vector<int> previous = f->active;
+  const FlagList<Dynamic> previous_set = f->cone_working_set;
+  const FrameStatus s = LinearizeEqualities(problem, c, y, tol, f, options);
+  if (s != FrameStatus::kOk) return s;
+  const int ng = static_cast<int>(f->eval.g.size());
+  const int n = f->tangent_size();
+  for (int i = 0; i < ng; ++i) {
+    const double gi = f->eval.g[i];
+    const double tangential = f->tangent_rows.row(i).norm();
+    if (!(gi <= tol.active * tangential) && gi > 0.0) continue;
+    if (tangential < tol.degenerate * f->gradient_norms[i] || !(tangential > 0.0)) {
+      f->degenerate.push_back(i);
+    } else {
+      f->active.push_back(i);
+    }
+  }
+  const int na = static_cast<int>(f->active.size());
+  f->cone_working_set.setConstant(na, false);
+  for (int k = 0; k < na; ++k) {
+    for (std::size_t j = 0; j < previous.size() && j < static_cast<std::size_t>(previous_set.size());
+         ++j) {
+      if (previous[j] == f->active[static_cast<std::size_t>(k)] &&
+          previous_set[static_cast<Eigen::Index>(j)])
+        f->cone_working_set[k] = true;
+    }
+  }
+  f->cone.resize(na, n);
+  for (int k = 0; k < na; ++k) f->cone.row(k) = f->tangent_rows.row(f->active[static_cast<std::size_t>(k)]);
+  f->status = f->degenerate.empty() ? FrameStatus::kOk : FrameStatus::kActiveRankDeficient;
+  if (na > n) {
+    f->status = FrameStatus::kActiveRankDeficient;
+  } else if (na > 0) {
+    // eq. 5 for the active rows: the part of each active T_i orthogonal to the ones before it
+    // (B is orthonormal, so this is the part of grad g_i orthogonal to grad h and to them).
+    const Eigen::HouseholderQR<Eigen::MatrixXd> qr(f->cone.transpose());
+    for (int k = 0; k < na; ++k) {
+      if (!(std::abs(qr.matrixQR()(k, k)) >
+            tol.rank * f->gradient_norms[f->active[static_cast<std::size_t>(k)]]))
+        f->status = FrameStatus::kActiveRankDeficient;
+    }
+  }
+  return f->status;
+}
+
+/// B^T a: an ambient vector (a gradient over the component's point) in tangent coordinates.
+inline Eigen::VectorXd ToTangent(const ComponentFrame& f,
+                                 const Eigen::Ref<const Eigen::VectorXd>& a) {
+  return f.basis.transpose() * a;
+}
+
+/// B theta.
+inline Eigen::VectorXd ToAmbient(const ComponentFrame& f,
+                                 const Eigen::Ref<const Eigen::VectorXd>& theta) {
+  return f.basis * theta;
+}
+
+/// theta = argmin_{K theta >= 0} |theta - d|^2 (eq. 10), Euclidean because B is orthonormal.
+/// Updates the warm start and stores the multipliers (theta = d + K^T mu).
+inline QpInfo ProjectOntoCone(ComponentFrame* f, const Eigen::Ref<const Eigen::VectorXd>& d,
+                              Eigen::VectorXd* theta) {
+  if (f->active.empty()) {
+    *theta = d;
+    f->cone_multipliers.resize(0);
+    return QpInfo{};
+  }
+  const Eigen::VectorXd dv = d;
+  return cmc::ProjectOntoCone(f->cone, dv, theta, &f->cone_working_set, &f->cone_multipliers);
+}
+
+/// nu = argmin |J_h^T nu - w|, w = grad - J_g(active)^T mu with mu = f->cone_multipliers (call
+/// after ProjectOntoCone of -B^T grad): the least-squares equality multipliers. The range part
+/// of w is w - B B^T w exactly, and J_B^T nu = (that)_B solves J_h^T nu = it.
+inline void EstimateEqualityMultipliers(const ComponentFrame& f,
+                                        const Eigen::Ref<const Eigen::VectorXd>& grad,
+                                        Eigen::VectorXd* nu) {
+  Eigen::VectorXd w = grad;
+  for (std::size_t k = 0; k < f.active.size() &&
+                          static_cast<Eigen::Index>(k) < f.cone_multipliers.size();
+       ++k)
+    w -= f.cone_multipliers[static_cast<Eigen::Index>(k)] * f.eval.J_g_x.row(f.active[k]).transpose();
+  if (f.eval.h.size() == 0 || !f.reduction.ok()) {
+    nu->setZero(f.eval.h.size());
+    return;
+  }
+  w -= f.basis * (f.basis.transpose() * w);
+  f.reduction.SolveTransposeBasic(w, nu);
+}
+
+}  // namespace cmc::sparse

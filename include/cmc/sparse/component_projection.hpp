@@ -1,0 +1,840 @@
+// cmc/sparse/component_projection.hpp: the retraction of one constraint-connected component of
+// a cmc::Problem, the metric projection (paper eq. 12)
+//   R_y(v) = argmin_w |w - (y + v)|^2  s.t.  h(w) = 0, g(w) >= 0
+// on the component's own point, with sparse linear algebra. The sparse counterpart of
+// cmc::NewtonProjection (cmc/newton_projection.hpp): same statuses, same contract
+// (cmc/retraction.hpp), same globalization.
+//
+//   cmc::sparse::ComponentProjection retraction;           // default options
+//   cmc::sparse::ComponentProjection::Workspace ws;        // buffers: one per component, thread
+//   Eigen::VectorXd y;
+//   cmc::RetractionResult r = retraction.Retract(problem, frame, v, &y, &ws);  // y = R(v)
+//   r = retraction.Project(problem, c, z, &y, &ws);        // nearest feasible point to z
+//   if (r.ok()) { /* y is feasible to the tolerance; r.exact(): certified projection */ }
+//
+// Each iteration at w_k (with z the target) solves the linearized projection
+//   min |w_k + d - z|^2  s.t.  h + J_h d = 0,  g + J_g d >= 0
+// exactly, in null-space form on the component's frame (cmc/sparse/component_frame.hpp):
+// d = d_p + B u, with d_p the min-norm solution of J_h d = -h (the split's J_B^-1 solve,
+// made orthogonal to null(J_h) with B), and u the least-distance QP
+//   min |u - B^T (z - w_k)|^2  s.t.  (J_g B) u >= -g - J_g d_p
+// over the inequality rows its unconstrained answer violates, grown until no other linearized
+// row is violated (an outer active-set loop; the QP is small and dense, cmc/least_distance.hpp,
+// certified). Since B is orthonormal and d_p is orthogonal to it, that QP is the whole step QP.
+//
+// Curvature, adaptively. With the identity Hessian (Gauss-Newton) the rate is linear, about
+// kappa |nu| (curvature times the distance from z to the set): O(kappa^2 |v|^2) for a tangent
+// step v, so small retractions converge in 3-5 iterations, but at a 24-link knot a moderate
+// step took 25-40. Once the ratio of consecutive steps exceeds kSlowGaussNewton (0.05), the
+// QP's Hessian becomes W = I - B^T C B, C = sum nu_i hess h_i + sum lambda_j hess g_j, the
+// projection's Lagrangian Hessian restricted to the tangent space, as in NewtonProjection. C B is
+// taken from the component's Jacobians differenced along the n columns of B (n evaluations,
+// stored as values over the fixed pattern, so C B is rebuilt for new multipliers without new
+// evaluations) and refreshed when w has moved by more than 1e-2 (1 + |w|) (the dense rule).
+// The dense policy differences along all N coordinates; n = N - m is 6-9x fewer at knot size.
+// The QP then runs in s = L^T u (L L^T = W), where it is again a least-distance program. The
+// normal part's curvature (B^T C d_p) is left out: d_p is O(|h|), so this costs nothing in rate.
+// Measured (docs/sparse.md): 7-9 iterations instead of 25-42 for moderate steps.
+//
+// The iterates' frames use one Cholesky-QR pass and skip the |J_h B| check (FrameOptions):
+// only span(B) decides the fixed point, and feasibility is certified on h and g themselves.
+//
+// Globalization as NewtonProjection: the exact-penalty merit 0.5 |w - z|^2 + rho (|h|_1 +
+// |min(g, 0)|_1), compared by its change; a second-order correction (min-norm step back onto the
+// equalities and the rows the step kept) before backtracking. Restoration (when the linearized
+// constraints are inconsistent, J_h loses rank at an infeasible point, or SQP steps stall): a
+// sparse Levenberg-Marquardt step -J_V^T (J_V J_V^T + lm I)^-1 c_V on the equalities and the
+// violated inequalities (Eigen::SimplicialLDLT), with lm adapted as in the dense policy.
+//
+// Statuses (cmc/retraction.hpp): kSuccess only when w is feasible to Tolerances::feasibility
+// AND the step QP, solved and certified at w, moved w by at most step_tolerance (1 + |w| +
+// |z - w|); kInexact when w is feasible but that test did not pass; kRankDeficient when J_h is
+// rank-deficient at a feasible point; kInfeasible when the violation is stationary above the
+// tolerance; kNotConverged on a stall or the iteration cap; kEvaluationFailed when a factor
+// fails at an iterate that must be used. On every status but kSuccess and kInexact *y is left
+// untouched. Nothing throws.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+#include <vector>
+#ifdef CMC_SPARSE_TRACE
+#include <cstdio>
+#endif
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/QR>
+#include <Eigen/SparseCholesky>
+#include <Eigen/SparseCore>
+
+#include "cmc/least_distance.hpp"
+#include "cmc/problem.hpp"
+#include "cmc/qp_status.hpp"
+#include "cmc/retraction.hpp"
+#include "cmc/sparse/component_frame.hpp"
+#include "cmc/tolerances.hpp"
+#include "cmc/types.hpp"
+
+namespace cmc::sparse {
+
+namespace internal {
+
+inline double Violation(const Eigen::VectorXd& h, const Eigen::VectorXd& g) {
+  double v = 0.0;
+  for (Eigen::Index i = 0; i < h.size(); ++i) v = std::max(v, std::abs(h[i]));
+  for (Eigen::Index i = 0; i < g.size(); ++i) v = std::max(v, -g[i]);
+  return std::isnan(v) ? std::numeric_limits<double>::infinity() : v;
+}
+inline double L1(const Eigen::VectorXd& h, const Eigen::VectorXd& g) {
+  double v = 0.0;
+  for (Eigen::Index i = 0; i < h.size(); ++i) v += std::abs(h[i]);
+  for (Eigen::Index i = 0; i < g.size(); ++i) v += std::max(-g[i], 0.0);
+  return v;
+}
+inline double Theta(const Eigen::VectorXd& h, const Eigen::VectorXd& g) {
+  double v = h.squaredNorm();
+  for (Eigen::Index i = 0; i < g.size(); ++i) v += g[i] < 0.0 ? g[i] * g[i] : 0.0;
+  return 0.5 * v;
+}
+
+}  // namespace internal
+
+class ComponentProjection {
+ public:
+  struct Options {
+    Tolerances tolerances;             // feasibility is the certificate; rank for the split
+    int max_iterations = 100;          // per Retract (>= 1); Gauss-Newton: linear rate
+    int max_project_iterations = 500;  // per Project (>= 1)
+    double step_tolerance = 1e-13;     // converged when |d| <= this (1 + |w| + |z - w|); (0, 1)
+    int max_backtracks = 30;           // halvings of one step (>= 0)
+    // Add the constraint curvature (differenced Jacobians along B: n component evaluations)
+    // once Gauss-Newton contracts by less than kSlowGaussNewton per iteration.
+    bool curvature = true;
+    FrameOptions frame;                // the split's pivoting
+  };
+
+  /// Buffers of one retraction (two frames: the iterate and the trial). Reused across calls
+  /// they make the iteration allocation-light; one per component and thread.
+  class Workspace {
+   public:
+    int iterations_total = 0;  // inner iterations over the workspace's life (for statistics)
+
+   private:
+    friend class ComponentProjection;
+    ComponentFrame frames[2];
+    Eigen::VectorXd d_part, d_p, d, r, w0, u, b_all, lambda, q, nu, trial, step;
+    Eigen::VectorXd nu_prev, lambda_prev;
+    Eigen::MatrixXd G;
+    Eigen::VectorXd b;
+    FlagList<Dynamic> working, ldp_active;
+    std::vector<int> rows, kept;
+    std::vector<char> dropped;
+    // The step QP's coordinates: tangent (Gauss-Newton) or s = L^T u with L L^T = W (curved).
+    const Eigen::MatrixXd* qp_rows = nullptr;
+    const Eigen::VectorXd* qp_w0 = nullptr;
+    Eigen::MatrixXd rows_s, W, CB, curv_basis;
+    Eigen::VectorXd w0_s;
+    Eigen::LLT<Eigen::MatrixXd> llt;
+    // Differenced Jacobians along the columns of curv_basis (values over the fixed pattern).
+    std::vector<double> dj_h, dj_g;
+    Eigen::VectorXd curv_at;
+    bool curv_valid = false;
+    ComponentEvaluation probe;
+    Eigen::SparseMatrix<double, Eigen::RowMajor> J_V;
+    Eigen::VectorXd c_V;
+    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt;
+  };
+
+  ComponentProjection() = default;
+  explicit ComponentProjection(const Options& options) : options_(options) {}
+  const Options& options() const { return options_; }
+  Options& mutable_options() { return options_; }
+
+  bool IsValid(std::string* why = nullptr) const {
+    const auto fail = [&](const std::string& m) {
+      if (why != nullptr) *why = "ComponentProjection: " + m;
+      return false;
+    };
+    std::string t;
+    if (!options_.tolerances.IsValid(&t)) return fail("tolerances: " + t);
+    if (options_.max_iterations < 1) return fail("max_iterations must be at least 1");
+    if (options_.max_project_iterations < 1)
+      return fail("max_project_iterations must be at least 1");
+    if (!(options_.step_tolerance > 0.0 && options_.step_tolerance < 1.0))
+      return fail("step_tolerance must be in (0, 1)");
+    if (options_.max_backtracks < 0) return fail("max_backtracks must be non-negative");
+    if (!(options_.frame.pivot_threshold > 0.0 && options_.frame.pivot_threshold <= 1.0))
+      return fail("frame.pivot_threshold must be in (0, 1]");
+    return true;
+  }
+
+  /// y = R(v) = the projection of at.y + v, starting at the frame's point (its Jacobians and
+  /// split are reused). v: a step over the component's point (tangent or not).
+  RetractionResult Retract(const Problem& problem, const ComponentFrame& at,
+                           const Eigen::Ref<const Eigen::VectorXd>& v, Eigen::VectorXd* y,
+                           Workspace* ws = nullptr) const {
+    RetractionResult bad;
+    bad.status = RetractionStatus::kEvaluationFailed;
+    bad.violation = std::numeric_limits<double>::infinity();
+    if (v.size() != at.y.size()) return bad;
+    Workspace local;
+    const Eigen::VectorXd z = at.y + v;
+    const bool usable = at.status != FrameStatus::kEvaluationFailed &&
+                        at.eval.status == EvalStatus::kOk &&
+                        at.eval.component() == at.component;
+    return Solve(problem, at.component, z, at.y, usable ? &at : nullptr,
+                 options_.max_iterations, y, ws != nullptr ? ws : &local);
+  }
+
+  /// y = the nearest feasible point of component c to z (its own point).
+  RetractionResult Project(const Problem& problem, int c,
+                           const Eigen::Ref<const Eigen::VectorXd>& z, Eigen::VectorXd* y,
+                           Workspace* ws = nullptr) const {
+    Workspace local;
+    const Eigen::VectorXd zv = z;
+    return Solve(problem, c, zv, zv, nullptr, options_.max_project_iterations, y,
+                 ws != nullptr ? ws : &local);
+  }
+
+ private:
+  enum class Restoration { kMoved, kStuck, kStationary, kEvaluationFailed };
+
+  static constexpr int kMaxSlowSqp = 3;
+  static constexpr double kSlowSqp = 0.9;
+  static constexpr double kLeaveRestoration = 0.25;
+  static constexpr double kMaxRestorationStep = 100.0;
+  static constexpr double kStationary = 1e-8;
+  static constexpr double kStationaryAfterStall = 1e-5;
+  static constexpr double kMinLm = 1e-10;
+  static constexpr double kMaxLm = 1e20;
+  static constexpr double kSlowGaussNewton = 0.05;
+  static constexpr double kCurvatureRefresh = 1e-2;
+
+  // Differenced Jacobians of every row along the columns of F's B, at F's point (values over
+  // the fixed pattern): what C B needs for any multipliers.
+  static void ComputeCurvature(const Problem& problem, int c, const ComponentFrame& F,
+                               Workspace* ws) {
+    const Eigen::MatrixXd& B = F.basis;
+    const int nt = static_cast<int>(B.cols());
+    const std::size_t nnz_h = static_cast<std::size_t>(F.eval.J_h_x.nonZeros());
+    const std::size_t nnz_g = static_cast<std::size_t>(F.eval.J_g_x.nonZeros());
+    ws->dj_h.resize(nnz_h * static_cast<std::size_t>(nt));
+    ws->dj_g.resize(nnz_g * static_cast<std::size_t>(nt));
+    ws->curv_valid = false;
+    const double eps = 1.5e-8 * std::max(1.0, F.y.cwiseAbs().maxCoeff());
+    for (int k = 0; k < nt; ++k) {
+      ws->trial = F.y + eps * B.col(k);
+      if (problem.EvaluateComponentLocal(c, ws->trial, &ws->probe, true) != EvalStatus::kOk ||
+          static_cast<std::size_t>(ws->probe.J_h_x.nonZeros()) != nnz_h ||
+          static_cast<std::size_t>(ws->probe.J_g_x.nonZeros()) != nnz_g)
+        return;
+      const double* a = ws->probe.J_h_x.valuePtr();
+      const double* b = F.eval.J_h_x.valuePtr();
+      double* out = ws->dj_h.data() + nnz_h * static_cast<std::size_t>(k);
+      for (std::size_t p = 0; p < nnz_h; ++p) out[p] = (a[p] - b[p]) / eps;
+      a = ws->probe.J_g_x.valuePtr();
+      b = F.eval.J_g_x.valuePtr();
+      out = ws->dj_g.data() + nnz_g * static_cast<std::size_t>(k);
+      for (std::size_t p = 0; p < nnz_g; ++p) out[p] = (a[p] - b[p]) / eps;
+    }
+    ws->curv_basis = B;
+    ws->curv_at = F.y;
+    ws->curv_valid = true;
+  }
+
+  // CB = C B_old for the last multipliers (C = sum nu_i hess h_i + sum lambda_j hess g_j),
+  // W = I - sym(B^T CB B_old^T B), and its Cholesky factor; false when W is not positive
+  // definite (then Gauss-Newton for this iteration).
+  static bool ReducedHessian(const ComponentFrame& F, Workspace* ws) {
+    const int nt = static_cast<int>(F.basis.cols());
+    const int k_old = static_cast<int>(ws->curv_basis.cols());
+    const int N = static_cast<int>(F.y.size());
+    if (ws->nu_prev.size() != F.eval.h.size() || ws->lambda_prev.size() != F.eval.g.size())
+      return false;
+    ws->CB.setZero(N, k_old);
+    const auto add = [&](const Eigen::SparseMatrix<double, Eigen::RowMajor>& J,
+                         const std::vector<double>& dj, const Eigen::VectorXd& mu) {
+      const std::size_t nnz = static_cast<std::size_t>(J.nonZeros());
+      const int* outer = J.outerIndexPtr();
+      const int* inner = J.innerIndexPtr();
+      for (int k = 0; k < k_old; ++k) {
+        const double* v = dj.data() + nnz * static_cast<std::size_t>(k);
+        double* col = ws->CB.col(k).data();
+        for (Eigen::Index i = 0; i < J.rows(); ++i) {
+          const double m = mu[i];
+          if (m == 0.0) continue;
+          for (int p = outer[i]; p < outer[i + 1]; ++p) col[inner[p]] += m * v[p];
+        }
+      }
+    };
+    add(F.eval.J_h_x, ws->dj_h, ws->nu_prev);
+    add(F.eval.J_g_x, ws->dj_g, ws->lambda_prev);
+    Eigen::MatrixXd BtCB, rotation;
+    internal::TransposeProduct(F.basis, ws->CB, &BtCB);
+    Eigen::MatrixXd M;
+    if (F.y == ws->curv_at && F.basis == ws->curv_basis) {
+      M = BtCB;  // the curvature was taken here, along this B
+    } else {
+      internal::TransposeProduct(ws->curv_basis, F.basis, &rotation);
+      M = BtCB * rotation;
+    }
+    ws->W = -0.5 * (M + M.transpose());
+    ws->W.diagonal().array() += 1.0;
+    if (!ws->W.allFinite() || nt == 0) return false;
+    ws->llt.compute(ws->W);
+    return ws->llt.info() == Eigen::Success;
+  }
+
+  RetractionResult Solve(const Problem& problem, int c, const Eigen::VectorXd& z,
+                         const Eigen::VectorXd& start, const ComponentFrame* cached,
+                         int max_iterations, Eigen::VectorXd* y_out, Workspace* ws) const {
+    const Tolerances& tol = options_.tolerances;
+    RetractionResult result;
+    result.violation = std::numeric_limits<double>::infinity();
+    if (c < 0 || c >= problem.num_components() || !z.allFinite() || !start.allFinite() ||
+        z.size() != problem.component(c).ambient_size) {
+      result.status = RetractionStatus::kEvaluationFailed;
+      return result;
+    }
+    // F: the current iterate's frame (first the caller's, then the workspace's); `next`: the
+    // workspace frame the trial point is evaluated into.
+    const ComponentFrame* F = cached;
+    int next = 0;
+    const auto linearize_into = [&](int slot, const Eigen::VectorXd& w) {
+      ComponentFrame& f = ws->frames[slot];
+      LinearizeEqualities(problem, c, w, tol, &f, inner_frame_options());
+      return f.status != FrameStatus::kEvaluationFailed;
+    };
+    if (F == nullptr) {
+      if (!linearize_into(next, start)) {
+        result.status = RetractionStatus::kEvaluationFailed;
+        return result;
+      }
+      F = &ws->frames[next];
+      next ^= 1;
+    }
+    const int N = static_cast<int>(z.size());
+    const int nh = static_cast<int>(F->eval.h.size());
+    const int ng = static_cast<int>(F->eval.g.size());
+    double rho = 1.0;
+    ws->working.setConstant(ng, false);
+    ws->lambda.setZero(ng);
+    bool restoring = false;
+    double theta_entry = 0.0;
+    double lm = kMinLm;
+    int slow = 0;
+    bool have_multipliers = false, use_curvature = false;
+    double previous_dnorm = std::numeric_limits<double>::infinity();
+    ws->curv_valid = false;
+
+    const auto accept_frame = [&](int slot) {
+      F = &ws->frames[slot];
+      next = slot ^ 1;
+    };
+    const auto restore = [&]() {
+      if (!restoring) {
+        restoring = true;
+        theta_entry = internal::Theta(F->eval.h, F->eval.g);
+      }
+      slow = 0;
+      switch (RestorationIteration(problem, c, &lm, F, next, ws)) {
+        case Restoration::kMoved:
+          accept_frame(next);
+          ws->working.setConstant(ng, false);
+          return true;
+        case Restoration::kStationary: result.status = RetractionStatus::kInfeasible; break;
+        case Restoration::kStuck: result.status = RetractionStatus::kNotConverged; break;
+        case Restoration::kEvaluationFailed:
+          result.status = RetractionStatus::kEvaluationFailed;
+          break;
+      }
+      return false;
+    };
+    const auto inexact = [&]() {
+      *y_out = F->y;
+      result.status = RetractionStatus::kInexact;
+      return result;
+    };
+
+    for (int it = 0; it < max_iterations; ++it) {
+      result.iterations = it + 1;
+      ++ws->iterations_total;
+      const double viol = internal::Violation(F->eval.h, F->eval.g);
+      result.violation = viol;
+      const bool feasible = viol <= tol.feasibility;
+      if (restoring &&
+          (feasible || internal::Theta(F->eval.h, F->eval.g) <= kLeaveRestoration * theta_entry))
+        restoring = false;
+      if (restoring) {
+        if (!restore()) return result;
+        continue;
+      }
+      if (F->status == FrameStatus::kEqualityRankDeficient) {
+        if (feasible) {
+          result.status = RetractionStatus::kRankDeficient;
+          return result;
+        }
+        if (!restore()) return result;
+        continue;
+      }
+      const Eigen::MatrixXd& B = F->basis;
+      const int nt = static_cast<int>(B.cols());
+      // Normal step: min-norm solution of J_h d = -h.
+      if (nh > 0) {
+        F->reduction.SolveBasic(-F->eval.h, &ws->d_part);
+        ws->d_p = ws->d_part;
+        ws->d_p.noalias() -= B * (B.transpose() * ws->d_part);
+      } else {
+        ws->d_p.setZero(N);
+      }
+      ws->r = z - F->y;
+      ws->w0.noalias() = B.transpose() * ws->r;
+      bool solved = false, qp_failed = false;
+      ws->lambda.setZero(ng);
+      if (ng > 0) {
+        ws->b_all = -F->eval.g;
+        ws->b_all.noalias() -= F->eval.J_g_x * ws->d_p;
+      }
+      // Curvature (see the header): once Gauss-Newton contracts slowly, the reduced Hessian of
+      // the projection's Lagrangian W = I - B^T C B replaces I, and the QP runs in s = L^T u.
+      ws->qp_rows = &F->tangent_rows;
+      ws->qp_w0 = &ws->w0;
+      bool curved = false;
+      if (use_curvature && have_multipliers && nt > 0) {
+        if (!ws->curv_valid ||
+            (F->y - ws->curv_at).norm() > kCurvatureRefresh * (1.0 + F->y.norm()))
+          ComputeCurvature(problem, c, *F, ws);
+        if (ws->curv_valid && ReducedHessian(*F, ws)) {
+          curved = true;
+          ws->rows_s = F->tangent_rows;
+          if (ng > 0) ws->llt.matrixU().solveInPlace<Eigen::OnTheRight>(ws->rows_s);
+          ws->w0_s = ws->llt.matrixL().solve(ws->w0);
+          ws->qp_rows = &ws->rows_s;
+          ws->qp_w0 = &ws->w0_s;
+        }
+      }
+      // u in tangent coordinates (SolveStepQp leaves it in the QP's).
+      const auto tangent_u = [&]() {
+        if (curved) ws->u = ws->llt.matrixU().solve(ws->u);
+      };
+      if (nt == 0) {
+        solved = true;
+        for (int i = 0; i < ng; ++i)
+          if (ws->b_all[i] > tol.feasibility) solved = false;
+        qp_failed = !solved;
+        ws->u.resize(0);
+      } else {
+        bool any_dropped = false;
+        QpStatus qs = SolveStepQp(tol, false, F, ws, &any_dropped);
+        if (any_dropped && (qs == QpStatus::kSolved || qs == QpStatus::kMaxIterations)) {
+          // Where the set does not go on along a dropped (degenerate) row, the step without it
+          // leaves the set through it: keep every row when the true constraint says so.
+          const Eigen::VectorXd u_qp = ws->u;
+          tangent_u();
+          ws->trial = F->y + ws->d_p;
+          ws->trial.noalias() += B * ws->u;
+          ws->u = u_qp;
+          ComponentFrame& probe = ws->frames[next];
+          bool leaves = problem.EvaluateComponentLocal(c, ws->trial, &probe.eval, false) !=
+                        EvalStatus::kOk;
+          for (int i = 0; i < ng && !leaves; ++i)
+            leaves = ws->dropped[static_cast<std::size_t>(i)] &&
+                     probe.eval.g[i] < std::min(F->eval.g[i], 0.0);
+          if (leaves) {
+            ws->working.setConstant(ng, false);
+            qs = SolveStepQp(tol, true, F, ws, &any_dropped);
+          }
+        }
+        if (qs == QpStatus::kSolved || qs == QpStatus::kMaxIterations) {
+          solved = qs == QpStatus::kSolved;
+          tangent_u();
+        } else {
+          qp_failed = true;
+        }
+      }
+      if (!qp_failed) {
+        ws->d = ws->d_p;
+        if (nt > 0) ws->d.noalias() += B * ws->u;
+        if (!ws->d.allFinite()) qp_failed = true;
+      }
+      if (qp_failed) {
+        ws->working.setConstant(ng, false);
+        ws->lambda.setZero(ng);
+        if (feasible) return inexact();
+        if (!restore()) return result;
+        continue;
+      }
+      const double dnorm = ws->d.norm();
+#ifdef CMC_SPARSE_TRACE
+      std::fprintf(stderr, "it %d viol %.3g |d| %.3g |d_p| %.3g solved %d rows %d\n", it, viol,
+                   dnorm, ws->d_p.norm(), int(solved), int(ws->rows.size()));
+#endif
+      if (feasible && solved &&
+          dnorm <= options_.step_tolerance * (1.0 + F->y.norm() + ws->r.norm())) {
+        *y_out = F->y;
+        result.status = RetractionStatus::kSuccess;
+        return result;
+      }
+      // Multipliers of the step (d - r = J_h^T nu + J_g^T lambda): the penalty needs them.
+      {
+        double mult = 0.0;
+        for (int i = 0; i < ng; ++i) mult = std::max(mult, std::abs(ws->lambda[i]));
+        if (nh > 0) {
+          ws->q = ws->d - ws->r;
+          // H d = d - C d, with C d ~ C B_old (B_old^T B u) (the normal part's curvature is
+          // second order and left out, as in the QP).
+          if (curved) ws->q.noalias() -= ws->CB * (ws->curv_basis.transpose() * (B * ws->u));
+          if (ng > 0) ws->q.noalias() -= F->eval.J_g_x.transpose() * ws->lambda;
+          ws->q.noalias() -= B * (B.transpose() * ws->q);
+          F->reduction.SolveTransposeBasic(ws->q, &ws->nu);
+          for (int i = 0; i < nh; ++i) mult = std::max(mult, std::abs(ws->nu[i]));
+        }
+        if (std::isfinite(mult)) {
+          const double needed = 2.0 * mult + 1e-8;
+          rho = rho > 10.0 * needed ? needed : std::max(rho, needed);
+          have_multipliers = true;
+          ws->nu_prev = nh > 0 ? ws->nu : Eigen::VectorXd();
+          ws->lambda_prev = ws->lambda;
+        }
+      }
+      // Gauss-Newton's rate shows in the ratio of consecutive steps; once it is slow, every
+      // later iteration of this solve uses the curvature.
+      if (options_.curvature && it >= 1 && dnorm > kSlowGaussNewton * previous_dnorm)
+        use_curvature = true;
+      previous_dnorm = dnorm;
+      const double l1_0 = internal::L1(F->eval.h, F->eval.g);
+      const double slope = -ws->r.dot(ws->d) - rho * l1_0;
+      const double armijo = 1e-4 * std::min(slope, 0.0);
+      ComponentFrame& T = ws->frames[next];
+      bool have_jacobians = false;
+      // Between two points feasible to the tolerance the penalty term is round-off (rho times
+      // |h|_1 at the level of eps), which near convergence dwarfs the distance decrease of a
+      // tangential step (0.5 |d|^2): there only the distance part decides.
+      double distance_change = 0.0;
+      const auto merit_change = [&](const Eigen::VectorXd& wt, bool jacobians) {
+        have_jacobians = jacobians;
+        distance_change = std::numeric_limits<double>::infinity();
+        if (problem.EvaluateComponentLocal(c, wt, &T.eval, jacobians) != EvalStatus::kOk) {
+          have_jacobians = false;
+          return std::numeric_limits<double>::infinity();
+        }
+        const Eigen::VectorXd dt = wt - F->y;
+        distance_change = dt.dot(0.5 * dt - ws->r);
+        return distance_change + rho * (internal::L1(T.eval.h, T.eval.g) - l1_0);
+      };
+      const auto both_feasible = [&]() {
+        return feasible && internal::Violation(T.eval.h, T.eval.g) <= tol.feasibility &&
+               distance_change <= 0.0;
+      };
+      ws->trial = F->y + ws->d;
+      double dphi = merit_change(ws->trial, true);
+      bool accepted = dphi <= armijo || both_feasible();
+      if (!accepted && std::isfinite(dphi) && SecondOrderCorrection(tol, *F, T, ws)) {
+        const Eigen::VectorXd corrected = ws->trial + ws->step;
+        if (merit_change(corrected, true) <= armijo) {
+          ws->trial = corrected;
+          accepted = true;
+        }
+      }
+      double alpha = 1.0;
+      for (int k = 0; !accepted && k < options_.max_backtracks; ++k) {
+        alpha *= 0.5;
+        ws->trial = F->y + alpha * ws->d;
+        dphi = merit_change(ws->trial, false);
+        accepted = dphi <= alpha * armijo || both_feasible();
+      }
+      if (!accepted) {
+#ifdef CMC_SPARSE_TRACE
+        std::fprintf(stderr, "  line search failed: dphi %.3g armijo %.3g\n", dphi, armijo);
+#endif
+        if (feasible) return inexact();
+        if (!restore()) return result;
+        continue;
+      }
+      if (!feasible) {
+        const double l1_t = internal::L1(T.eval.h, T.eval.g);
+        slow = l1_t > kSlowSqp * l1_0 ? slow + 1 : 0;
+        if (slow >= kMaxSlowSqp) {
+          restoring = true;
+          theta_entry = internal::Theta(T.eval.h, T.eval.g);
+          slow = 0;
+        }
+      }
+      // Move: the trial frame becomes the iterate (Jacobians, split, B, T at the new point).
+      T.component = c;
+      T.y = ws->trial;
+      if (!have_jacobians &&
+          problem.EvaluateComponentLocal(c, T.y, &T.eval, true) != EvalStatus::kOk) {
+        result.status = RetractionStatus::kEvaluationFailed;
+        return result;
+      }
+      if (internal::ReduceEqualities(tol, &T, inner_frame_options()) == FrameStatus::kEvaluationFailed) {
+        result.status = RetractionStatus::kEvaluationFailed;
+        return result;
+      }
+      accept_frame(next);
+    }
+    result.violation = internal::Violation(F->eval.h, F->eval.g);
+    if (result.violation <= tol.feasibility) return inexact();
+    result.status = RetractionStatus::kNotConverged;
+    return result;
+  }
+
+  // The step QP in tangent coordinates: u = argmin |u - w0|^2 s.t. G u >= b_all - J_g d_p
+  // rows, grown from the rows the unconstrained answer violates. Degenerate rows (tiny tangent
+  // row, already met by the normal step) are left out as on the dense path, and put back when
+  // the step would leave the set through them. Writes ws->u and ws->lambda.
+  QpStatus SolveStepQp(const Tolerances& tol, bool keep_all, const ComponentFrame* F,
+                       Workspace* ws, bool* any_dropped) const {
+    const int ng = static_cast<int>(F->eval.g.size());
+    const int nt = static_cast<int>(F->basis.cols());
+    const Eigen::VectorXd& w0 = *ws->qp_w0;
+    ws->u = w0;
+    *any_dropped = false;
+    if (ng == 0) return QpStatus::kSolved;
+    const Eigen::MatrixXd& Tr = *ws->qp_rows;
+    std::vector<char>& dropped = ws->dropped;
+    dropped.assign(static_cast<std::size_t>(ng), 0);
+    if (!keep_all) {
+      for (int i = 0; i < ng; ++i) {
+        dropped[static_cast<std::size_t>(i)] =
+            ws->b_all[i] <= tol.feasibility &&
+            F->tangent_rows.row(i).norm() < tol.degenerate * F->gradient_norms[i];
+        if (dropped[static_cast<std::size_t>(i)]) *any_dropped = true;
+      }
+    }
+    const auto violated = [&](int i, const Eigen::VectorXd& u) {
+      const double lhs = Tr.row(i).dot(u);
+      const double scale = Tr.row(i).norm() * u.norm() + std::abs(ws->b_all[i]);
+      return lhs - ws->b_all[i] < -1e-12 * scale;
+    };
+    std::vector<char> in(static_cast<std::size_t>(ng), 0);
+    ws->rows.clear();
+    for (int i = 0; i < ng; ++i) {
+      if (ws->working[i] || violated(i, ws->u)) {
+        in[static_cast<std::size_t>(i)] = 1;
+        ws->rows.push_back(i);
+      }
+    }
+    QpStatus status = QpStatus::kSolved;
+    for (int pass = 0; pass <= ng && !ws->rows.empty(); ++pass) {
+      const int k = static_cast<int>(ws->rows.size());
+      ws->G.resize(k, nt);
+      ws->b.resize(k);
+      ws->ldp_active.resize(k);
+      for (int j = 0; j < k; ++j) {
+        const int i = ws->rows[static_cast<std::size_t>(j)];
+        if (dropped[static_cast<std::size_t>(i)]) {
+          ws->G.row(j).setZero();
+          ws->b[j] = std::min(ws->b_all[i], 0.0);
+        } else {
+          ws->G.row(j) = Tr.row(i);
+          ws->b[j] = ws->b_all[i] - Tr.row(i).dot(w0);
+        }
+        ws->ldp_active[j] = ws->working[i];
+      }
+      Eigen::VectorXd shift, lam;
+      const QpInfo info = SolveLeastDistance(ws->G, ws->b, &shift, &ws->ldp_active, &lam);
+      status = info.status;
+      if (status != QpStatus::kSolved && status != QpStatus::kMaxIterations) return status;
+      ws->u = w0 + shift;
+      ws->lambda.setZero(ng);
+      for (int j = 0; j < k; ++j) {
+        const int i = ws->rows[static_cast<std::size_t>(j)];
+        ws->working[i] = ws->ldp_active[j];
+        ws->lambda[i] = lam[j];
+      }
+      bool grown = false;
+      for (int i = 0; i < ng; ++i) {
+        if (in[static_cast<std::size_t>(i)] || dropped[static_cast<std::size_t>(i)]) continue;
+        if (violated(i, ws->u)) {
+          in[static_cast<std::size_t>(i)] = 1;
+          ws->rows.push_back(i);
+          grown = true;
+        }
+      }
+      if (!grown) break;
+    }
+    if (status == QpStatus::kSolved) RefineOnActiveRows(tol, F, ws);
+    return status;
+  }
+
+  // Near convergence u is tiny while w0 = B^T (z - w) is not (z - w leans on the active rows), so
+  // the LDP's u = w0 + shift cancels, and its certificate (relative 1e-10) would leave |d|
+  // above the step tolerance for ever. On the active rows the answer has a closed form that
+  // keeps its digits: u = (I - Q Q^T) w0 + Q R^-T b_A, with Q R = G_A^T. Taken when its
+  // multipliers are >= 0 and it meets every row the QP saw.
+  void RefineOnActiveRows(const Tolerances& tol, const ComponentFrame* F, Workspace* ws) const {
+    const int nt = static_cast<int>(F->basis.cols());
+    const Eigen::MatrixXd& Tr = *ws->qp_rows;
+    const Eigen::VectorXd& w0 = *ws->qp_w0;
+    ws->kept.clear();
+    for (int i : ws->rows)
+      if (ws->working[i] && !ws->dropped[static_cast<std::size_t>(i)]) ws->kept.push_back(i);
+    const int ka = static_cast<int>(ws->kept.size());
+    if (ka == 0 || ka > nt) return;
+    Eigen::MatrixXd Gt(nt, ka);
+    Eigen::VectorXd bA(ka);
+    for (int j = 0; j < ka; ++j) {
+      const int i = ws->kept[static_cast<std::size_t>(j)];
+      Gt.col(j) = Tr.row(i).transpose();
+      bA[j] = ws->b_all[i];
+    }
+    const Eigen::HouseholderQR<Eigen::MatrixXd> qr(Gt);
+    for (int j = 0; j < ka; ++j)
+      if (!(std::abs(qr.matrixQR()(j, j)) > 1e3 * tol.rank * Gt.col(j).norm())) return;
+    const auto R = qr.matrixQR().topLeftCorner(ka, ka).triangularView<Eigen::Upper>();
+    Eigen::VectorXd qw = qr.householderQ().transpose() * w0;  // Q_full^T w0
+    const Eigen::VectorXd y = R.transpose().solve(bA);           // R^-T b_A
+    const Eigen::VectorXd lam = R.solve(Eigen::VectorXd(y - qw.head(ka)));
+    qw.head(ka) = y;                                             // [R^-T b_A; Q2^T w0]
+    const Eigen::VectorXd u = qr.householderQ() * qw;
+    const double scale = 1.0 + w0.norm();
+    if (!u.allFinite() || lam.minCoeff() < -1e-12 * scale) return;
+    for (int i : ws->rows) {
+      if (ws->dropped[static_cast<std::size_t>(i)]) continue;
+      const double lhs = Tr.row(i).dot(u);
+      if (lhs - ws->b_all[i] < -1e-12 * (Tr.row(i).norm() * u.norm() +
+                                          std::abs(ws->b_all[i]) + 1e-300))
+        return;
+    }
+    ws->u = u;
+    ws->lambda.setZero();
+    for (int j = 0; j < ka; ++j) ws->lambda[ws->kept[static_cast<std::size_t>(j)]] = std::max(lam[j], 0.0);
+  }
+
+  // Min-norm step from the trial point T back onto h = 0 and the inequalities the step kept on
+  // their boundary (or violates), linearized at F: ws->step. False when those rows are
+  // dependent in tangent coordinates or there is nothing to correct.
+  bool SecondOrderCorrection(const Tolerances& tol, const ComponentFrame& F,
+                             const ComponentFrame& T, Workspace* ws) const {
+    const int nh = static_cast<int>(F.eval.h.size());
+    const int ng = static_cast<int>(F.eval.g.size());
+    const Eigen::MatrixXd& B = F.basis;
+    const int nt = static_cast<int>(B.cols());
+    if (nh > 0) {
+      F.reduction.SolveBasic(-T.eval.h, &ws->d_part);
+      ws->step = ws->d_part;
+      ws->step.noalias() -= B * (B.transpose() * ws->d_part);
+    } else {
+      ws->step.setZero(F.y.size());
+    }
+    ws->kept.clear();
+    for (int i = 0; i < ng; ++i)
+      if (ws->working[i] || T.eval.g[i] < 0.0) ws->kept.push_back(i);
+    const int nk = static_cast<int>(ws->kept.size());
+    if (nk == 0) return true;
+    if (nk > nt) return false;
+    Eigen::MatrixXd Gt(nt, nk);
+    Eigen::VectorXd rhs(nk);
+    for (int j = 0; j < nk; ++j) {
+      const int i = ws->kept[static_cast<std::size_t>(j)];
+      Gt.col(j) = F.tangent_rows.row(i).transpose();
+      rhs[j] = -T.eval.g[i] - F.eval.J_g_x.row(i).dot(ws->step);
+    }
+    const Eigen::HouseholderQR<Eigen::MatrixXd> qr(Gt);
+    for (int j = 0; j < nk; ++j) {
+      if (!(std::abs(qr.matrixQR()(j, j)) >
+            tol.rank * F.gradient_norms[ws->kept[static_cast<std::size_t>(j)]]))
+        return false;
+    }
+    // u = Q [R^-T rhs; 0]: the min-norm solution of Gt^T u = rhs.
+    Eigen::VectorXd u = Eigen::VectorXd::Zero(nt);
+    u.head(nk) = qr.matrixQR().topLeftCorner(nk, nk).triangularView<Eigen::Upper>().transpose().solve(rhs);
+    u = qr.householderQ() * u;
+    ws->step.noalias() += B * u;
+    return ws->step.allFinite();
+  }
+
+  // One sparse Levenberg-Marquardt step on theta = 0.5 |c_V|^2 (equalities and violated
+  // inequalities) from F into the workspace frame `slot`.
+  Restoration RestorationIteration(const Problem& problem, int c, double* lm,
+                                   const ComponentFrame* F, int slot, Workspace* ws) const {
+    const Tolerances& tol = options_.tolerances;
+    const int nh = static_cast<int>(F->eval.h.size());
+    const int ng = static_cast<int>(F->eval.g.size());
+    const int N = static_cast<int>(F->y.size());
+    // J_V, c_V by rows (row-major: a row selection of J_h and J_g).
+    int k = nh;
+    for (int i = 0; i < ng; ++i) k += F->eval.g[i] < 0.0 ? 1 : 0;
+    ws->c_V.resize(k);
+    {
+      std::vector<Eigen::Triplet<double>> entries;
+      entries.reserve(static_cast<std::size_t>(F->eval.J_h_x.nonZeros() + F->eval.J_g_x.nonZeros()));
+      for (int i = 0; i < nh; ++i) {
+        ws->c_V[i] = F->eval.h[i];
+        for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(F->eval.J_h_x, i); it; ++it)
+          entries.emplace_back(i, static_cast<int>(it.col()), it.value());
+      }
+      for (int i = 0, j = nh; i < ng; ++i) {
+        if (!(F->eval.g[i] < 0.0)) continue;
+        ws->c_V[j] = F->eval.g[i];
+        for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(F->eval.J_g_x, i); it; ++it)
+          entries.emplace_back(j, static_cast<int>(it.col()), it.value());
+        ++j;
+      }
+      ws->J_V.resize(k, N);
+      ws->J_V.setFromTriplets(entries.begin(), entries.end());
+    }
+    const double theta0 = 0.5 * ws->c_V.squaredNorm();
+    const double scale = 1.0 + F->y.norm();
+    const auto stationary = [&](double kappa) {
+      const Eigen::VectorXd grad = ws->J_V.transpose() * ws->c_V;
+      return grad.norm() * scale <= kappa * ws->c_V.squaredNorm();
+    };
+    if (k == 0 || stationary(kStationary)) return Restoration::kStationary;
+    Eigen::SparseMatrix<double> A = ws->J_V * ws->J_V.transpose();
+    double largest = 0.0;
+    for (int i = 0; i < k; ++i) largest = std::max(largest, A.coeff(i, i));
+    if (!(largest > 0.0)) return Restoration::kStationary;
+    Eigen::SparseMatrix<double> I(k, k);
+    I.setIdentity();
+    ComponentFrame& T = ws->frames[slot];
+    bool analyzed = false;
+    for (int attempt = 0; attempt <= options_.max_backtracks; ++attempt) {
+      const Eigen::SparseMatrix<double> Alm = A + (*lm * largest) * I;
+      if (!analyzed) {
+        ws->ldlt.analyzePattern(Alm);
+        analyzed = true;
+      }
+      ws->ldlt.factorize(Alm);
+      if (ws->ldlt.info() == Eigen::Success) {
+        const Eigen::VectorXd t = ws->ldlt.solve(ws->c_V);
+        ws->step = -(ws->J_V.transpose() * t);
+        const double length = ws->step.norm();
+        if (length > kMaxRestorationStep * scale) ws->step *= kMaxRestorationStep * scale / length;
+        const double predicted =
+            theta0 - 0.5 * (ws->c_V + ws->J_V * ws->step).squaredNorm();
+        ws->trial = F->y + ws->step;
+        if (predicted > 0.0 && ws->step.allFinite() &&
+            problem.EvaluateComponentLocal(c, ws->trial, &T.eval, false) == EvalStatus::kOk) {
+          const double theta = internal::Theta(T.eval.h, T.eval.g);
+          if (theta < theta0 && theta0 - theta >= 1e-4 * predicted) {
+            *lm = std::max(*lm * 0.1, kMinLm);
+            const Eigen::VectorXd w = ws->trial;
+            LinearizeEqualities(problem, c, w, tol, &T, inner_frame_options());
+            return T.status == FrameStatus::kEvaluationFailed ? Restoration::kEvaluationFailed
+                                                               : Restoration::kMoved;
+          }
+        }
+      }
+      *lm = std::min(*lm * 10.0, kMaxLm);
+    }
+    return stationary(kStationaryAfterStall) ? Restoration::kStationary : Restoration::kStuck;
+  }
+
+  // The iterates' frames: one Cholesky-QR pass (see FrameOptions).
+  FrameOptions inner_frame_options() const {
+    FrameOptions f = options_.frame;
+    f.orthonormalization_passes = 1;
+    f.check_product = false;
+    return f;
+  }
+
+  Options options_;
+};
+
+}  // namespace cmc::sparse

@@ -1,0 +1,318 @@
+// cmc/sparse/variable_reduction.hpp: the basic/non-basic split of a sparse equality Jacobian
+// J (m x n, m <= n), by a sparse LU with threshold partial pivoting of J^T, and what it gives:
+// the null-space matrix Z = P^T [-J_B^-1 J_N; I], solves with the basic block J_B, and a rank
+// test. It is the linear algebra under cmc/sparse/component_frame.hpp (the tangent basis of one
+// constraint-connected component) and cmc/sparse/component_projection.hpp (its retraction).
+//
+//   cmc::sparse::VariableReduction red;
+//   if (red.Compute(J_h, /*rank=*/1e-10) == cmc::sparse::ReductionStatus::kOk) {
+//     Eigen::MatrixXd Z;
+//     red.NullSpace(&Z);                    // n x (n - m), J_h Z = 0, Z(nonbasic, :) = I
+//     Eigen::VectorXd d;
+//     red.SolveBasic(rhs, &d);              // J_h d = rhs with d = 0 on the non-basic columns
+//   }
+//
+// Why an LU of J^T and not a QR (measured at a 24-link planar knot, n = 421, m = 349, see
+// docs/sparse.md): a dense Householder QR of J^T with its thin Q costs 8-10 ms (and Eigen's
+// SparseQR ~50 ms by ../shared/docs/scale-notes.md), while this factorization runs in
+// 0.23-0.35 ms, Z included in 0.3-0.45 ms. Its rows are the
+// variables, so partial pivoting picks, for each constraint in turn, a variable to eliminate:
+// the pivot rows are the basic variables, the rest are non-basic (the tangent coordinates).
+// With P J^T = L U (L = [L1; L2], L1 the basic rows), J_B = U^T L1^T and J_N = U^T L2^T, so
+//   J x = 0  <=>  L1^T x_B = -L2^T x_N,
+// and Z needs only L: U serves the solves with J_B and the rank test.
+//
+// Pivoting. Among the entries of the eliminated column within `pivot_threshold` of its largest
+// (threshold partial pivoting: |L| <= 1 / pivot_threshold, which bounds the growth and keeps
+// J_B well conditioned), the variable that appears in the fewest constraints not yet
+// eliminated wins (a Markowitz count on the original pattern): it spreads the least fill into
+// later columns. Ties go to the larger entry, then to the lower index, so the split is a
+// deterministic function of J.
+//
+// Rank test (eq. 5 of the paper, as the dense path's QR states it): after eliminating the
+// earlier constraints, what is left of constraint k lives on the not-yet-pivoted variables,
+// and its norm bounds from above the part of grad h_k orthogonal to the earlier gradients.
+// When that norm is at most rank * |grad h_k|, grad h_k is dependent: kRankDeficient. (The
+// converse bound holds up to the growth the threshold allows; the frame checks |J Z| too.)
+//
+// Storage is reused across Compute calls: after the first factorization of a given pattern the
+// vectors keep their capacity, and a refactorization allocates nothing unless fill grows.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <functional>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/SparseCore>
+
+namespace cmc::sparse {
+
+enum class ReductionStatus {
+  kOk,
+  kRankDeficient,  // a constraint gradient depends on the earlier ones (or m > n)
+  kNonFinite,      // NaN or Inf in J
+};
+
+inline const char* ToString(ReductionStatus s) {
+  switch (s) {
+    case ReductionStatus::kOk: return "ok";
+    case ReductionStatus::kRankDeficient: return "rank-deficient equality Jacobian";
+    case ReductionStatus::kNonFinite: return "non-finite equality Jacobian";
+  }
+  return "unknown";
+}
+
+class VariableReduction {
+ public:
+  using SparseRows = Eigen::SparseMatrix<double, Eigen::RowMajor>;
+
+  /// Factors J^T (J: m x n, rows = constraints). pivot_threshold in (0, 1].
+  ReductionStatus Compute(const SparseRows& J, double rank_tol, double pivot_threshold = 0.1) {
+    m_ = static_cast<int>(J.rows());
+    n_ = static_cast<int>(J.cols());
+    status_ = ReductionStatus::kOk;
+    dependent_ = -1;
+    l_start_.assign(1, 0);
+    l_row_.clear();
+    l_val_.clear();
+    u_start_.assign(1, 0);
+    u_step_.clear();
+    u_val_.clear();
+    u_diag_.clear();
+    pivot_row_.clear();
+    step_of_.assign(static_cast<std::size_t>(n_), -1);
+    nonbasic_.clear();
+    if (m_ > n_) return Fail(ReductionStatus::kRankDeficient, 0);
+    const int* outer = J.outerIndexPtr();
+    const int* inner = J.innerIndexPtr();
+    const double* value = J.valuePtr();
+    // (A compressed row-major matrix: rows [outer[i], outer[i + 1]).) Remaining counts: in how
+    // many constraints not yet eliminated each variable appears.
+    remaining_.assign(static_cast<std::size_t>(n_), 0);
+    for (int k = 0; k < m_; ++k) {
+      for (int p = outer[k]; p < End(J, k); ++p) {
+        if (!std::isfinite(value[p])) return Fail(ReductionStatus::kNonFinite, k);
+        ++remaining_[At(inner[p])];
+      }
+    }
+    x_.assign(static_cast<std::size_t>(n_), 0.0);
+    mark_.assign(static_cast<std::size_t>(n_), 0);
+    for (int k = 0; k < m_; ++k) {
+      // x = column k of J^T, then the left-looking update with every earlier L column whose
+      // pivot entry is non-zero (in step order, so each pivot entry is final when used).
+      pattern_.clear();
+      double norm2 = 0.0;
+      for (int p = outer[k]; p < End(J, k); ++p) {
+        const int i = inner[p];
+        --remaining_[At(i)];
+        if (value[p] == 0.0) continue;
+        Touch(i);
+        x_[At(i)] += value[p];
+        norm2 += value[p] * value[p];
+      }
+      // Only the steps whose pivot row is in x's pattern act, smallest first: a min-heap of
+      // those steps, fed as entries appear (an L column only reaches rows pivoted later, so a
+      // step pushed while processing j is > j). This replaces a scan over all k earlier steps.
+      heap_.clear();
+      for (int i : pattern_) {
+        if (step_of_[At(i)] >= 0) PushStep(step_of_[At(i)]);
+      }
+      while (!heap_.empty()) {
+        std::pop_heap(heap_.begin(), heap_.end(), std::greater<int>());
+        const int j = heap_.back();
+        heap_.pop_back();
+        const double v = x_[At(pivot_row_[At(j)])];
+        if (v == 0.0) continue;
+        u_step_.push_back(j);
+        u_val_.push_back(v);
+        for (int p = l_start_[At(j)]; p < l_start_[At(j) + 1]; ++p) {
+          const int i = l_row_[At(p)];
+          if (!mark_[At(i)] && step_of_[At(i)] >= 0) PushStep(step_of_[At(i)]);
+          Touch(i);
+          x_[At(i)] -= l_val_[At(p)] * v;
+        }
+      }
+      u_start_.push_back(static_cast<int>(u_step_.size()));
+      // Pivot among the variables not yet basic.
+      double largest = 0.0, rest2 = 0.0;
+      for (int i : pattern_) {
+        if (step_of_[At(i)] >= 0) continue;
+        const double a = std::abs(x_[At(i)]);
+        largest = std::max(largest, a);
+        rest2 += a * a;
+      }
+      if (!(std::sqrt(rest2) > rank_tol * std::sqrt(norm2)) || !std::isfinite(rest2)) {
+        Clear();
+        return Fail(std::isfinite(rest2) ? ReductionStatus::kRankDeficient
+                                         : ReductionStatus::kNonFinite,
+                    k);
+      }
+      int pivot = -1;
+      for (int i : pattern_) {
+        if (step_of_[At(i)] >= 0) continue;
+        const double a = std::abs(x_[At(i)]);
+        if (a < pivot_threshold * largest) continue;
+        if (pivot < 0 || remaining_[At(i)] < remaining_[At(pivot)] ||
+            (remaining_[At(i)] == remaining_[At(pivot)] &&
+             (a > std::abs(x_[At(pivot)]) || (a == std::abs(x_[At(pivot)]) && i < pivot)))) {
+          pivot = i;
+        }
+      }
+      const double diag = x_[At(pivot)];
+      pivot_row_.push_back(pivot);
+      step_of_[At(pivot)] = k;
+      u_diag_.push_back(diag);
+      // L column k: the other not-yet-pivoted entries over the pivot, in increasing row (the
+      // pattern's order depends on the update sequence only, but sorting makes the layout, and
+      // so every later sum, independent of it).
+      std::sort(pattern_.begin(), pattern_.end());
+      for (int i : pattern_) {
+        if (step_of_[At(i)] >= 0 || x_[At(i)] == 0.0) continue;
+        l_row_.push_back(i);
+        l_val_.push_back(x_[At(i)] / diag);
+      }
+      l_start_.push_back(static_cast<int>(l_row_.size()));
+      Clear();
+    }
+    nonbasic_index_.assign(static_cast<std::size_t>(n_), -1);
+    for (int i = 0; i < n_; ++i) {
+      if (step_of_[At(i)] < 0) {
+        nonbasic_index_[At(i)] = static_cast<int>(nonbasic_.size());
+        nonbasic_.push_back(i);
+      }
+    }
+    return status_;
+  }
+
+  ReductionStatus status() const { return status_; }
+  bool ok() const { return status_ == ReductionStatus::kOk; }
+  /// The constraint found dependent (or non-finite), -1 when ok.
+  int dependent_row() const { return dependent_; }
+  int rows() const { return m_; }
+  int cols() const { return n_; }
+  int tangent_size() const { return n_ - m_; }
+  /// Basic variable chosen for constraint k (k-th pivot), and the non-basic ones, increasing.
+  const std::vector<int>& basic() const { return pivot_row_; }
+  const std::vector<int>& nonbasic() const { return nonbasic_; }
+  /// Entries of L (fill included), for the record.
+  int l_nonzeros() const { return static_cast<int>(l_row_.size()); }
+  int u_nonzeros() const { return static_cast<int>(u_step_.size()) + m_; }
+
+  /// Z = P^T [-J_B^-1 J_N; I]: n x (n - m), J Z = 0, Z(nonbasic[t], t) = 1 and the other
+  /// non-basic rows zero. Needs ok(). (Not const: it uses the object's row-major scratch.)
+  void NullSpace(Eigen::MatrixXd* Z) {
+    const int d = n_ - m_;
+    X_.setZero(m_, d);
+    // Right-hand side -L2^T (row t of L2 is non-basic variable t), then back-substitution with
+    // the unit upper triangle L1^T, k descending: row k depends on the rows of later pivots.
+    for (int k = 0; k < m_; ++k) {
+      for (int p = l_start_[At(k)]; p < l_start_[At(k) + 1]; ++p) {
+        const int t = nonbasic_index_[At(l_row_[At(p)])];
+        if (t >= 0) X_(k, t) = -l_val_[At(p)];
+      }
+    }
+    for (int k = m_ - 1; k >= 0; --k) {
+      for (int p = l_start_[At(k)]; p < l_start_[At(k) + 1]; ++p) {
+        const int s = step_of_[At(l_row_[At(p)])];
+        if (s >= 0) X_.row(k) -= l_val_[At(p)] * X_.row(s);
+      }
+    }
+    Z->setZero(n_, d);
+    for (int k = 0; k < m_; ++k) Z->row(pivot_row_[At(k)]) = X_.row(k);
+    for (int t = 0; t < d; ++t) (*Z)(nonbasic_[At(t)], t) = 1.0;
+  }
+
+  /// d with J d = rhs and d = 0 on the non-basic variables (J_B d_B = rhs). Needs ok(). rhs
+  /// and d must not alias.
+  void SolveBasic(const Eigen::Ref<const Eigen::VectorXd>& rhs, Eigen::VectorXd* d) const {
+    // J_B = U^T L1^T: forward with U^T (column k of U is row k of U^T), back with L1^T. The
+    // unknown of step k lives at d[basic[k]]; the non-basic entries of d stay zero, so the
+    // L1^T sums may run over every row of an L column.
+    d->setZero(n_);
+    double* out = d->data();
+    for (int k = 0; k < m_; ++k) {
+      double s = rhs[k];
+      for (int p = u_start_[At(k)]; p < u_start_[At(k) + 1]; ++p)
+        s -= u_val_[At(p)] * out[pivot_row_[At(u_step_[At(p)])]];
+      out[pivot_row_[At(k)]] = s / u_diag_[At(k)];
+    }
+    for (int k = m_ - 1; k >= 0; --k) {
+      double s = out[pivot_row_[At(k)]];
+      for (int p = l_start_[At(k)]; p < l_start_[At(k) + 1]; ++p)
+        s -= l_val_[At(p)] * out[l_row_[At(p)]];
+      out[pivot_row_[At(k)]] = s;
+    }
+  }
+
+  /// nu with J_B^T nu = q_B (q: n-vector; only its basic entries are read). When q lies in the
+  /// row space of J this is the exact solution of J^T nu = q. Needs ok().
+  void SolveTransposeBasic(const Eigen::Ref<const Eigen::VectorXd>& q,
+                           Eigen::VectorXd* nu) const {
+    // J_B^T = L1 U: forward with L1, back with U, both column-oriented and in place.
+    nu->resize(m_);
+    double* t = nu->data();
+    for (int k = 0; k < m_; ++k) t[k] = q[pivot_row_[At(k)]];
+    for (int k = 0; k < m_; ++k) {
+      const double v = t[k];
+      if (v == 0.0) continue;
+      for (int p = l_start_[At(k)]; p < l_start_[At(k) + 1]; ++p) {
+        const int j = step_of_[At(l_row_[At(p)])];
+        if (j >= 0) t[j] -= l_val_[At(p)] * v;
+      }
+    }
+    for (int k = m_ - 1; k >= 0; --k) {
+      const double v = t[k] / u_diag_[At(k)];
+      t[k] = v;
+      for (int p = u_start_[At(k)]; p < u_start_[At(k) + 1]; ++p)
+        t[u_step_[At(p)]] -= u_val_[At(p)] * v;
+    }
+  }
+
+ private:
+  static std::size_t At(int i) { return static_cast<std::size_t>(i); }
+  static int End(const SparseRows& J, int k) {
+    return J.isCompressed() ? J.outerIndexPtr()[k + 1]
+                            : J.outerIndexPtr()[k] + J.innerNonZeroPtr()[k];
+  }
+  void PushStep(int j) {
+    heap_.push_back(j);
+    std::push_heap(heap_.begin(), heap_.end(), std::greater<int>());
+  }
+  void Touch(int i) {
+    if (!mark_[At(i)]) {
+      mark_[At(i)] = 1;
+      pattern_.push_back(i);
+    }
+  }
+  void Clear() {
+    for (int i : pattern_) {
+      x_[At(i)] = 0.0;
+      mark_[At(i)] = 0;
+    }
+    pattern_.clear();
+  }
+  ReductionStatus Fail(ReductionStatus s, int row) {
+    status_ = s;
+    dependent_ = row;
+    return s;
+  }
+
+  int m_ = 0, n_ = 0;
+  ReductionStatus status_ = ReductionStatus::kRankDeficient;
+  int dependent_ = -1;
+  // L (unit lower, column k: rows and multipliers below the pivot), U (column k: earlier steps
+  // and their entries; diagonal apart).
+  std::vector<int> l_start_, l_row_, u_start_, u_step_;
+  std::vector<double> l_val_, u_val_, u_diag_;
+  std::vector<int> pivot_row_, step_of_, nonbasic_, nonbasic_index_, remaining_;
+  // Workspace: one dense column with its non-zero pattern.
+  std::vector<double> x_;
+  std::vector<char> mark_;
+  std::vector<int> pattern_, heap_;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> X_;
+};
+
+}  // namespace cmc::sparse
