@@ -31,6 +31,9 @@
 //    (the `descent` hint first). At most Options::max_restarts further runs, sharing one
 //    max_evaluations budget; a stationary violation at the end is kInfeasible, anything else
 //    kNotConverged.
+//  - From a far start on an empty set SLSQP can run off to |y| ~ 1e14, where two parallel
+//    planes 0.01 apart both evaluate to exactly 0. A point where a row at its boundary cannot
+//    be evaluated to the feasibility tolerance (Resolvable) is not accepted as feasible.
 //  - The objective is 0.5 |y - z|^2: its Hessian is the identity, SLSQP's initial quasi-Newton
 //    matrix, so the first step on linear constraints is the projection itself (|y - z|^2 made
 //    it aim at the reflection 2 z - y, and from far away SLSQP never recovered).
@@ -438,6 +441,13 @@ class SlsqpProjection {
 #ifdef CMC_PW_TRACE
       std::fprintf(stderr, "run %d: start viol %g -> %g certified %d evals %d |y| %g\n", run, M::Violation(start.h, start.g), viol, int(certified), problem.evaluations, s.x.norm());
 #endif
+      if (viol <= tol.feasibility && have_jacobians && !Resolvable(s, tol.feasibility)) {
+        // SLSQP ran off to where a row at its boundary cannot be evaluated to the tolerance
+        // (two parallel planes 0.01 apart both round to 0 at |y| ~ 1e14): that is no feasible
+        // point, whatever the values say.
+        failure = RetractionStatus::kNotConverged;
+        break;  // (a feasible point of an earlier run, if any, is still returned as kInexact)
+      }
       if (viol <= tol.feasibility) {
         if (certified) {
           *y_out = s.x;
@@ -506,6 +516,25 @@ class SlsqpProjection {
     }
     result.status = failure;
     return result;
+  }
+
+  // False when a row at its boundary (an equality, or an inequality with g_i below the bound)
+  // has an evaluation round-off above the feasibility tolerance: 16 eps |grad c_i| (1 + |y|)
+  // estimates the rounding of sum_j a_ij y_j, so there a value within the tolerance is luck.
+  template <class M>
+  static bool Resolvable(const Values<M>& s, double feasibility) {
+    const double unit = 16.0 * std::numeric_limits<double>::epsilon() * (1.0 + s.x.norm());
+    if constexpr (M::kNumEqualities != 0) {
+      for (int i = 0; i < s.h.size(); ++i)
+        if (unit * s.J_h_x.row(i).norm() > feasibility) return false;
+    }
+    if constexpr (M::kNumInequalities != 0) {
+      for (int i = 0; i < s.g.size(); ++i) {
+        const double bound = unit * s.J_g_x.row(i).norm();
+        if (bound > feasibility && s.g[i] <= bound) return false;
+      }
+    }
+    return true;
   }
 
   // The objective's scale for a run from `start`: the distance to z, or to the constraints to
