@@ -183,6 +183,20 @@ TEST_CASE("slsqp: projection onto an empty set fails and leaves y untouched",
   CHECK(r.iterations <= o.max_evaluations + (o.max_restarts + 1) * (o.polish_steps + 1));
 }
 
+TEST_CASE("slsqp: the half-sphere from the symmetric start (0, 0, -2)", "[slsqp][start]") {
+  // Every point of the equator is nearest; the violation is stationary on the z axis at
+  // (0, 0, -1/sqrt(2)), where only a step off the axis leads on.
+  const auto half_sphere = cmc_test::MakeHalfSphere();
+  const Vector<3> z(0.0, 0.0, -2.0);
+  Vector<3> y;
+  const cmc::RetractionResult r = half_sphere.Project(cmc::SlsqpProjection{}, z, &y);
+  INFO("status " << cmc::ToString(r.status) << ", y " << y.transpose());
+  REQUIRE(r.ok());
+  CHECK(half_sphere.MaxViolation(y) <= 1e-10);
+  CHECK(std::abs(y[2]) <= 1e-8);
+  CHECK((y - z).norm() <= std::sqrt(5.0) + 1e-8);
+}
+
 TEST_CASE("slsqp: NaN and false functors are kEvaluationFailed", "[slsqp][bad-input]") {
   // sqrt(x_0) at x_0 < 0: NaN at the start.
   const cmc::Cmc nan{cmc::Equalities{cmc_test::SqrtFirst{}}};

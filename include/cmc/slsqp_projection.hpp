@@ -574,13 +574,20 @@ class SlsqpProjection {
       const typename M::Point step = v.LevenbergMarquardtStep(1e-10);
       if (!step.allFinite()) break;
       const double theta0 = v.theta();
+      // Armijo on the Gauss-Newton model's decrease, not on theta itself: near a stationary
+      // violation above zero (the half-sphere from (0, 0, -2) has one on the z axis) the
+      // decrease per step is tiny next to theta, and the restoration must still reach it so
+      // that the perturbation off it can run.
+      const double predicted = theta0 - 0.5 * (v.c + v.J.lazyProduct(step)).squaredNorm();
+      if (!(predicted > 0.0)) break;
       Values<M> t;
       bool accepted = false;
       double alpha = 1.0;
       for (int b = 0; b <= 30 && !accepted; ++b, alpha *= 0.5) {
         t.x = s->x + alpha * step;
-        accepted = cmc.Evaluate(t.x, &t.h, &t.g) == EvalStatus::kOk &&
-                   internal::ViolationTheta(t.h, t.g) <= (1.0 - 1e-4 * alpha) * theta0;
+        if (cmc.Evaluate(t.x, &t.h, &t.g) != EvalStatus::kOk) continue;
+        const double theta = internal::ViolationTheta(t.h, t.g);
+        accepted = theta < theta0 && theta0 - theta >= 1e-4 * alpha * predicted;
       }
       if (!accepted) break;
       ++*iterations;
