@@ -1,8 +1,8 @@
 // lm_scaling_benchmark: the cost of one Levenberg-Marquardt iteration on a chain of K
 // half-sphere points (K = 10, 100, 1000): a prior on the first point and relative-position
-// residuals between neighbours, on Power<HalfSphere, Dynamic>. The step is dense in this stage
+// residuals between neighbours, on Power<HalfSphere, Dynamic>. The dense drivers' step is dense
 // (Gauss-Newton matrix n x n, Cholesky, a QP over every inequality), so the time grows roughly
-// cubically with K; the sparse, per-component step is stage 3 of the roadmap.
+// cubically with K; a sparse, per-component step is planned.
 //
 //   lm_scaling_benchmark [--benchmark_filter=...]
 #include <cmath>

@@ -13,9 +13,8 @@
 //   }
 //
 // Why an LU of J^T and not a QR (measured at a 24-link planar knot, n = 421, m = 349, see
-// docs/sparse.md): a dense Householder QR of J^T with its thin Q costs 8-10 ms (and Eigen's
-// SparseQR ~50 ms by ../shared/docs/scale-notes.md), while this factorization runs in
-// 0.23-0.35 ms, Z included in 0.3-0.45 ms. Its rows are the
+// docs/sparse.md): a dense Householder QR of J^T with its thin Q costs 8-10 ms, while this
+// factorization runs in 0.23-0.35 ms, Z included in 0.3-0.45 ms. Its rows are the
 // variables, so partial pivoting picks, for each constraint in turn, a variable to eliminate:
 // the pivot rows are the basic variables, the rest are non-basic (the tangent coordinates).
 // With P J^T = L U (L = [L1; L2], L1 the basic rows), J_B = U^T L1^T and J_N = U^T L2^T, so
