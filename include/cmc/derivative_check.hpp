@@ -165,6 +165,19 @@ struct CheckBlock {
 using CheckValues = std::function<EvalStatus(const Eigen::VectorXd&, Eigen::VectorXd*)>;
 using CheckDescribe = std::function<std::string(const Eigen::VectorXd&)>;
 
+// The report entry of one block, before anything is compared.
+inline FunctorDerivativeCheck EntryFor(const CheckBlock& b, int n, int offset) {
+  FunctorDerivativeCheck c;
+  c.name = b.name;
+  c.kind = b.kind;
+  c.index = b.index;
+  c.analytic = b.analytic;
+  c.rows = b.rows;
+  c.cols = n;
+  c.offset = offset;
+  return c;
+}
+
 inline std::string DescribeColumn(int j, const char* side) {
   return "x[" + std::to_string(j) + "] " + side;
 }
@@ -233,14 +246,7 @@ inline void CompareWithDifferences(const Eigen::VectorXd& x, const Eigen::Vector
   }
 
   for (const CheckBlock& b : blocks) {
-    FunctorDerivativeCheck c;
-    c.name = b.name;
-    c.kind = b.kind;
-    c.index = b.index;
-    c.analytic = b.analytic;
-    c.rows = b.rows;
-    c.cols = n;
-    c.offset = offset;
+    FunctorDerivativeCheck c = EntryFor(b, n, offset);
     bool failed = false;
     for (int i = b.first_row; i < b.first_row + b.rows; ++i) {
       // s_i: the size of the terms output i is made of, so that the rounding of y at x +/- h
@@ -293,14 +299,7 @@ inline void CompareWithDifferences(const Eigen::VectorXd& x, const Eigen::Vector
 inline void ReportNotEvaluated(const std::vector<CheckBlock>& blocks, int n, int offset,
                                const std::string& why, std::vector<FunctorDerivativeCheck>* out) {
   for (const CheckBlock& b : blocks) {
-    FunctorDerivativeCheck c;
-    c.name = b.name;
-    c.kind = b.kind;
-    c.index = b.index;
-    c.analytic = b.analytic;
-    c.rows = b.rows;
-    c.cols = n;
-    c.offset = offset;
+    FunctorDerivativeCheck c = EntryFor(b, n, offset);
     c.status = DerivativeCheckStatus::kNotEvaluated;
     c.ratio = std::numeric_limits<double>::infinity();
     c.message = "cannot be evaluated at x: " + why;
