@@ -7,9 +7,8 @@
 #   doc_snippets.build  builds the target cmc_doc_snippets (one generated translation unit
 #                       holding every snippet, each in its own namespace, compiled at -O0)
 #   doc_snippets.run    runs every program snippet; fails when one returns non-zero
-# The target is EXCLUDE_FROM_ALL: a drifted doc fails its test, not everyone's build. Cost: one
-# -O0 compile: 81-117 s of CPU and 2.2 GB peak memory for the nine snippets of today (GCC 12
-# on the shared 2-core VM; compiled one by one they would cost ~30 s each).
+# The target is EXCLUDE_FROM_ALL: a drifted doc fails its test, not everyone's build. Its cost
+# is one -O0 compile (`time ctest --test-dir build -L doc_snippets` prints it).
 # `ctest -LE doc_snippets` skips it (the sanitizer build has nothing to add here).
 
 if(NOT CMC_BUILD_TESTS)
