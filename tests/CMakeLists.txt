@@ -16,6 +16,8 @@ list(APPEND cmc_test_sources
   chain_problem_test.cpp
   hard_input_test.cpp
   sparse_component_test.cpp
+  sparse_lm_test.cpp
+  sparse_step_qp_test.cpp
   problem_test.cpp
   drivers_test.cpp
   gradient_descent_test.cpp
@@ -31,6 +33,11 @@ endif()
 add_executable(cmc_tests ${cmc_test_sources})
 target_link_libraries(cmc_tests PRIVATE cmc::cmc Catch2::Catch2)
 cmc_warnings(cmc_tests)
+# The test binaries are compiled at -O1 in Release (it comes after CMake's -O3, so it wins):
+# about 30% less compile time (tests/drivers_test.cpp: 116 s against 164 s at -O3, one core),
+# and the suite runs in well under a minute either way. Benchmarks and examples keep -O3.
+set(cmc_test_optimization $<$<CONFIG:Release>:-O1>)
+target_compile_options(cmc_tests PRIVATE ${cmc_test_optimization})
 if(NLopt_FOUND)
   target_link_libraries(cmc_tests PRIVATE cmc::nlopt)
 endif()
@@ -44,6 +51,7 @@ catch_discover_tests(cmc_tests)
 # The fixed-size kernels make no heap allocation (a plain program: it replaces malloc).
 add_executable(no_allocation_test no_allocation_test.cpp)
 target_link_libraries(no_allocation_test PRIVATE cmc::cmc)
+target_compile_options(no_allocation_test PRIVATE ${cmc_test_optimization})
 cmc_warnings(no_allocation_test)
 add_test(NAME no_allocation COMMAND no_allocation_test)
 
@@ -83,7 +91,7 @@ endforeach()
 # Every public header compiles on its own.
 if(CMC_HEADER_CHECK)
   file(GLOB cmc_public_headers RELATIVE ${PROJECT_SOURCE_DIR}/include
-       ${PROJECT_SOURCE_DIR}/include/cmc/*.hpp)
+       ${PROJECT_SOURCE_DIR}/include/cmc/*.hpp ${PROJECT_SOURCE_DIR}/include/cmc/sparse/*.hpp)
   set(header_sources "")
   foreach(h ${cmc_public_headers})
     if(h STREQUAL "cmc/slsqp_projection.hpp" AND NOT NLopt_FOUND)

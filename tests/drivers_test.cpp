@@ -192,3 +192,42 @@ TEST_CASE("trust-region drivers: bad input gives statuses", "[newton][lm][bad-in
   CHECK(bad.Solve(m, cmc_test::PotentialEnergy{}, &x).termination ==
         cmc::TerminationType::kInvalidInput);
 }
+
+TEST_CASE("every driver stops at its time limit with a feasible point", "[gd][newton][lm][time]") {
+  // A limit of 0 s has passed before the first step: the solve ends at the projected start,
+  // which is feasible and reported as usable (not converged).
+  const auto m = cmc_test::MakeHalfSphere();
+  const cmc_test::PotentialEnergy energy{Vector<3>(1.0, -2.0, -0.5), 0.0, 1.0};
+  const auto check = [&](const cmc::Summary& s, const Vector<3>& x) {
+    INFO(s.FullReport());
+    CHECK(s.termination == cmc::TerminationType::kTimeLimit);
+    CHECK(std::string(cmc::ToString(s.termination)) == "TIME_LIMIT");
+    CHECK(s.iterations == 0);
+    CHECK(s.IsSolutionUsable());
+    CHECK_FALSE(s.converged());
+    CHECK(m.MaxViolation(x) <= 1e-10);
+  };
+  {
+    cmc::GradientDescent<> gd;
+    gd.options.max_solver_time_in_seconds = 0.0;
+    Vector<3> x(2.0, 0.0, 1.0);  // infeasible: projected first
+    check(gd.Solve(m, energy, &x), x);
+  }
+  {
+    cmc::TrustRegionNewton<> trn;
+    trn.options.max_solver_time_in_seconds = 0.0;
+    Vector<3> x(2.0, 0.0, 1.0);
+    check(trn.Solve(m, energy, &x), x);
+  }
+  {
+    cmc::LevenbergMarquardt<> lm;
+    lm.options.max_solver_time_in_seconds = 0.0;
+    Vector<3> x(2.0, 0.0, 1.0);
+    check(lm.Solve(m, cmc::SumOfSquares{Spring{Vector<3>(1.0, -2.0, -0.5)}}, &x), x);
+  }
+  cmc::LevenbergMarquardt<> bad;
+  bad.options.max_solver_time_in_seconds = -1.0;
+  Vector<3> x(0, 0, 1);
+  CHECK(bad.Solve(m, cmc::SumOfSquares{Spring{Vector<3>(1.0, 0.0, 0.0)}}, &x).termination ==
+        cmc::TerminationType::kInvalidInput);
+}

@@ -10,8 +10,8 @@
 // max_iterate_violation, ...}]}; a field that a solver does not measure is null.
 // Exit codes: 0 solved, 1 not solved (or bad arguments), 2 solver not available.
 //
-// A solver is one function with the signature of SolveFn, listed in kSolvers. `--solver cmc`
-// is that slot, waiting for the sparse LM.
+// A solver is one function with the signature of SolveFn, listed in kSolvers: `--solver ipopt`
+// (IPOPT with MUMPS and exact Hessians) and `--solver cmc` (cmc's sparse LM).
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -22,6 +22,8 @@
 #include <utility>
 #include <vector>
 
+#include <cmc/sparse/levenberg_marquardt.hpp>
+
 #include "chain_problem.hpp"
 #include "ipopt_adapter.hpp"
 
@@ -30,7 +32,7 @@ namespace {
 struct Args {
   int links = 5, knots = 10, threads = 1;
   std::string solver = "ipopt", json;
-  int print_level = 0, max_iter = 3000;
+  int print_level = 0, max_iter = 3000, curvature = 1;
   double max_cpu_time = 3600.0;
 };
 
@@ -101,14 +103,47 @@ bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::strin
   return true;
 }
 
-// The slot for cmc's sparse trust-region LM: fill `row` from its Summary
-// (iterations, the three phase times, cost, MaxViolation of the result and the largest
-// violation over the iterates its callback saw) and return true.
-bool SolveCmc(const chain::Chain&, const Args&, ResultRow*, std::string* why) {
-  *why =
-      "--solver cmc is not available yet: cmc's sparse trust-region LM over cmc::Problem is "
-      "planned";
-  return false;
+// cmc's sparse trust-region LM (cmc/sparse/levenberg_marquardt.hpp): every iterate is checked
+// with the problem's own MaxViolation in the callback (outside the timed solve's statistics
+// only in that it adds one constraint evaluation per iterate).
+bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
+  cmc::sparse::LevenbergMarquardt lm;
+  lm.num_threads = a.threads;
+  lm.options.max_iterations = a.max_iter;
+  lm.options.constraint_curvature = a.curvature == 1;
+  lm.options.max_solver_time_in_seconds = a.max_cpu_time;
+  Eigen::VectorXd x = c.problem.initial_point();
+  double worst = 0.0;
+  const cmc::Summary s =
+      lm.Solve(c.problem, &x, [&](const cmc::IterationSummary& it, const Eigen::VectorXd& xi) {
+        worst = std::max(worst, c.problem.MaxViolation(xi));
+        if (a.print_level > 0)
+          std::printf("%4d  cost %.9e  |grad| %.3e  step %.3e  damping %.2e  active %d  %.3f s\n",
+                      it.iteration, it.cost, it.gradient_norm, it.step_norm, it.step_size,
+                      it.num_active, it.time_s);
+      });
+  row->solver = "cmc";
+  row->threads = a.threads;
+  row->status = cmc::ToString(s.termination);
+  row->converged = s.converged();
+  row->iterations = s.iterations;
+  row->time_s = s.total_time_s;
+  row->time_per_iteration_s = s.total_time_s / std::max(s.iterations, 1);
+  row->cost = s.final_cost;
+  row->max_violation = c.problem.MaxViolation(x);
+  row->max_iterate_violation = worst;
+  const Eigen::Vector2d tip = chain::TipPosition(c, x, c.options.knots - 1);
+  row->extra = {
+      {"gradient_norm", Number(s.gradient_norm)},
+      {"rejected_steps", std::to_string(s.rejected_steps)},
+      {"inexact_retractions", std::to_string(s.inexact_retractions)},
+      {"active_inequalities", std::to_string(s.active_set.size())},
+      {"tangent_dimension", std::to_string(s.tangent_dimension)},
+      {"message", Quote(s.message)},
+      {"tip_x", Number(tip[0])},
+      {"tip_y", Number(tip[1])},
+  };
+  return true;
 }
 
 const std::pair<const char*, SolveFn> kSolvers[] = {{"ipopt", SolveIpopt}, {"cmc", SolveCmc}};
@@ -117,7 +152,8 @@ void Usage() {
   std::fprintf(stderr,
                "usage: chain_trajectory [--links L] [--knots K] [--solver ipopt|cmc] "
                "[--threads T] [--json FILE] [--print-level N] [--max-iter N] "
-               "[--max-cpu-time S]\n");
+               "[--max-cpu-time S] [--curvature 0|1]\n"
+               "  --curvature: cmc only, the constraints' curvature in the model (default 1)\n");
 }
 
 bool Parse(int argc, char** argv, Args* a) {
@@ -144,6 +180,7 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--json") a->json = v;
     else if (k == "--print-level") ok = integer(&a->print_level);
     else if (k == "--max-iter") ok = integer(&a->max_iter);
+    else if (k == "--curvature") ok = integer(&a->curvature) && a->curvature <= 1;
     else if (k == "--max-cpu-time") a->max_cpu_time = std::strtod(v, &end), ok = *end == '\0';
     else {
       std::fprintf(stderr, "chain_trajectory: unknown option %s\n", k.c_str());

@@ -39,6 +39,8 @@ class GradientDescent {
  public:
   struct Options {
     int max_iterations = 1000;
+    // Wall-clock limit on the whole solve (feasible start included), checked before each step.
+    double max_solver_time_in_seconds = 1e9;
     double gradient_tolerance = 1e-9;    // on |Proj_Omega(-B^T grad f)|
     // Stop when an accepted step changes f by at most this times |f|. 0 (the default) is off:
     // the gradient test ends a solve, and a decrease that f's round-off hides stops it only
@@ -61,6 +63,8 @@ class GradientDescent {
         return false;
       };
       if (max_iterations < 0) return fail("max_iterations must be >= 0");
+      if (!(max_solver_time_in_seconds >= 0.0))
+        return fail("max_solver_time_in_seconds must be >= 0");
       if (!(gradient_tolerance >= 0.0)) return fail("gradient_tolerance must be >= 0");
       if (!(function_tolerance >= 0.0)) return fail("function_tolerance must be >= 0");
       if (!(initial_step_size > 0.0)) return fail("initial_step_size must be > 0");
@@ -140,6 +144,8 @@ class GradientDescent {
       const double gnorm = theta.norm();
       if (gnorm <= options.gradient_tolerance) return finish(TerminationType::kConvergence);
       if (k > options.max_iterations) return finish(TerminationType::kMaxIterations);
+      if (clock.seconds() > options.max_solver_time_in_seconds)
+        return finish(TerminationType::kTimeLimit);
 
       const double g2 = gnorm * gnorm;
       // Below f's round-off a decrease cannot be measured: such a trial is taken unless f rose

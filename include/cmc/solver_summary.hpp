@@ -30,6 +30,7 @@ enum class TerminationType {
                        // |theta|^4 / (2 theta^T A theta), are both below it)
   kMaxIterations,      // the iteration cap was reached (GD: accepted steps; trust-region
                        // drivers: accepted and rejected steps together)
+  kTimeLimit,          // max_solver_time_in_seconds passed; x is the last feasible iterate
   kLineSearchFailed,   // no step gave sufficient decrease with a successful retraction
                        // within the allowed step reductions; x is the last feasible iterate
   kDegenerate,         // as kLineSearchFailed, at a point where the active constraints are
@@ -48,6 +49,7 @@ inline const char* ToString(TerminationType t) {
     case TerminationType::kConvergence: return "CONVERGENCE";
     case TerminationType::kFunctionTolerance: return "FUNCTION_TOLERANCE";
     case TerminationType::kMaxIterations: return "MAX_ITERATIONS";
+    case TerminationType::kTimeLimit: return "TIME_LIMIT";
     case TerminationType::kLineSearchFailed: return "LINE_SEARCH_FAILED";
     case TerminationType::kDegenerate: return "DEGENERATE_ACTIVE_SET";
     case TerminationType::kInfeasibleStart: return "INFEASIBLE_START";

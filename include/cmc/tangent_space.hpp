@@ -86,8 +86,13 @@ struct TangentSpace {
 namespace internal {
 
 // The step QP keeps an inactive inequality's linearization only when its boundary meets M at
-// an angle whose sine is at least this (about 6 degrees); see Cmc::InequalityRows.
-inline constexpr double kMinStepRowSine = 0.1;
+// an angle whose sine is at least this; see Cmc::InequalityRows. Small on purpose: badly
+// scaled variables give perfectly transversal rows sines of 0.01-0.1 (a torque limit whose
+// torque the equalities tie to newton-sized wrenches), and a row left out of the step is
+// violated at first order and put back by the retraction, which the model does not see. Near
+// a true tangency the kept row caps a step at about half the distance to the touching point;
+// the sine falls with that distance, so the cap is paid for only a few iterations.
+inline constexpr double kMinStepRowSine = 1e-3;
 
 template <class M>
 using ConstraintQrFor =

@@ -24,6 +24,9 @@
 
 #include <algorithm>
 #include <cmath>
+#ifdef CMC_TR_TRACE
+#include <cstdio>
+#endif
 #include <limits>
 #include <string>
 
@@ -40,6 +43,8 @@ namespace cmc {
 /// Options of the trust-region drivers (LevenbergMarquardt, TrustRegionNewton).
 struct TrustRegionOptions {
   int max_iterations = 200;             // accepted and rejected steps together
+  // Wall-clock limit on the whole solve (feasible start included), checked before each step.
+  double max_solver_time_in_seconds = 1e9;
   double gradient_tolerance = 1e-10;    // on |Proj_Omega(-B^T grad f)|
   // Stop when an accepted step changes f by at most this times |f|. 0 (the default) is off:
   // the gradient test ends a solve, and a decrease that f's round-off hides stops it only
@@ -63,6 +68,8 @@ struct TrustRegionOptions {
       return false;
     };
     if (max_iterations < 0) return fail("max_iterations must be >= 0");
+    if (!(max_solver_time_in_seconds >= 0.0))
+      return fail("max_solver_time_in_seconds must be >= 0");
     if (!(gradient_tolerance >= 0.0)) return fail("gradient_tolerance must be >= 0");
     if (!(function_tolerance >= 0.0)) return fail("function_tolerance must be >= 0");
     if (!(step_tolerance >= 0.0)) return fail("step_tolerance must be >= 0");
@@ -116,17 +123,275 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
   *A += 1e6 * scale * P;
 }
 
-template <class Model, class Retraction>
-class TrustRegionDriver {
-  // The model's largest decrease along the direction t: |t|^4 / (2 t^T A t), infinite when the
-  // model is not convex along it.
-  template <class Square, class T>
-  static double CauchyDecrease(const Square& A, const T& t) {
-    const double tt = t.squaredNorm();
-    const double tAt = t.dot(A.lazyProduct(t));
-    return tAt > 0.0 ? tt * tt / (2.0 * tAt) : std::numeric_limits<double>::infinity();
+// The trust-region loop itself, over a Subproblem that owns the point, its linearization, the
+// step solver and the retraction. The dense fixed-size path (DenseSubproblem, below) and the
+// sparse path over a cmc::Problem (cmc/sparse/levenberg_marquardt.hpp) are two Subproblems of
+// this one loop, so every acceptance, damping and stopping rule is written once. A Subproblem
+// provides, at its current point x:
+//   bool Linearize(Summary*)       f, d, the cone-projected gradient, the model, the step rows
+//                                  (false: the summary's termination and message are set)
+//   double cost(), gradient_norm() (|theta_cone|), cost_gradient_norm() (|grad f|), scale()
+//   int num_active(); FrameStatus frame_status()
+//   QpInfo SolveStep(double lambda)    the damped step QP
+//   double Predicted()                 -(d.theta + 0.5 theta^T A theta) of that step
+//   double CauchyDecrease()            the model's best decrease along theta_cone
+//   RetractionResult Retract()         y = R_x(B theta)
+//   EvalStatus Decrease(double* f_new, double* actual)   f(y) and f(x) - f(y)
+//   double normal_motion(), step_norm()   |y - x - B theta|, |y - x|
+//   void Accept()                      x = y (the next Linearize is at y)
+//   double point_norm(); const P& point()
+template <class Sub, class... Callbacks>
+Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* summary,
+                       const Stopwatch& clock, Callbacks&&... callbacks) {
+  auto finish = [&](TerminationType t) {
+    return Finish(summary, t, sub->cost(), sub->gradient_norm(), clock);
+  };
+  if (!sub->Linearize(summary)) {
+    summary->total_time_s = clock.seconds();
+    return std::move(*summary);
+  }
+  summary->initial_cost = sub->cost();
+  IterationSummary row = StartRow(*summary, sub->cost(), sub->gradient_norm(), clock);
+  if (!InvokeCallbacks(row, sub->point(), callbacks...)) return finish(TerminationType::kUserStop);
+
+  double lambda = options.initial_damping * sub->scale();
+  double nu = 2.0;
+  bool qp_trouble = false;  // a step QP failed its certificate since the last accepted step
+  int inner = 0;
+  for (int k = 0;; ++k) {
+    if (sub->gradient_norm() <= options.gradient_tolerance)
+      return finish(TerminationType::kConvergence);
+    if (k >= options.max_iterations) return finish(TerminationType::kMaxIterations);
+    if (clock.seconds() > options.max_solver_time_in_seconds)
+      return finish(TerminationType::kTimeLimit);
+    if (lambda > options.max_damping * sub->scale()) {
+      if (qp_trouble) {
+        summary->message = "step QP: no certified solution up to max_damping";
+        return finish(TerminationType::kQpFailed);
+      }
+      return finish(NoProgress(sub->frame_status(), summary,
+                               "damping exceeded max_damping: no acceptable step"));
+    }
+
+    // Damped step QP; theta = 0 is feasible (g >= 0 up to the feasibility tolerance).
+    const QpInfo qp = sub->SolveStep(lambda);
+    // A + lambda I not positive definite, or a step whose KKT certificate failed (rare:
+    // badly conditioned data): more damping fixes both.
+    if (qp.status == QpStatus::kIndefinite || qp.status == QpStatus::kNumericalFailure) {
+      qp_trouble = qp_trouble || qp.status == QpStatus::kNumericalFailure;
+      ++summary->rejected_steps;
+      lambda = std::max(lambda * nu, 1e-8 * sub->scale());
+      nu *= 2.0;
+      continue;
+    }
+    if (qp.status != QpStatus::kSolved && qp.status != QpStatus::kMaxIterations) {
+      summary->message = std::string("step QP: ") + ToString(qp.status);
+      return finish(TerminationType::kQpFailed);
+    }
+    const double predicted = sub->Predicted();
+    const RetractionResult r = sub->Retract();
+    ++summary->retractions;
+    inner += r.iterations;
+    double f_new = std::numeric_limits<double>::infinity();
+    double actual = -std::numeric_limits<double>::infinity();
+    if (r.ok()) {
+      ++summary->cost_evaluations;
+      if (sub->Decrease(&f_new, &actual) != EvalStatus::kOk) {
+        f_new = std::numeric_limits<double>::infinity();
+        actual = -std::numeric_limits<double>::infinity();
+      }
+    } else {
+      ++summary->failed_retractions;
+    }
+    const double f = sub->cost();
+    // Near a minimizer a Newton step's predicted decrease sinks below f's round-off, where
+    // rho is noise: such a step is taken when f did not rise beyond what round-off and the
+    // retraction explain, and judged by the gradient it leaves (below), rather than
+    // rejected into ever larger damping.
+    const bool unmeasured = predicted <= RoundOff(f);
+    const double rho = predicted > 0.0 ? actual / predicted : (actual >= 0.0 ? 1.0 : -1.0);
+#ifdef CMC_TR_TRACE
+    std::fprintf(stderr,
+                 "tr k %d lambda %.3e qp %s it %d pred %.6e actual %.6e retr %s %d |y-x| %.3e "
+                 "|n| %.3e\n",
+                 k, lambda, ToString(qp.status), qp.iterations, predicted, actual,
+                 ToString(r.status), r.iterations, r.ok() ? sub->step_norm() : -1.0,
+                 r.ok() ? sub->normal_motion() : -1.0);
+#endif
+    const bool acceptable =
+        r.ok() && std::isfinite(f_new) &&
+        (unmeasured ? UnmeasuredStepAcceptable(actual, f, sub->cost_gradient_norm(),
+                                               sub->normal_motion())
+                    : rho > options.min_ratio && actual >= 0.0);
+    if (!acceptable) {
+      // An unmeasured step that f refuted: x is stationary to machine precision when the
+      // model could not do better anyway, i.e. the best decrease along the projected
+      // gradient, |theta_c|^4 / (2 theta_c^T A theta_c), is below the round-off too. (A tiny
+      // prediction alone can come from heavy damping or a step blocked by a nearly active
+      // constraint.)
+      if (r.ok() && unmeasured && sub->CauchyDecrease() <= RoundOff(f))
+        return finish(NoProgress(sub->frame_status(), summary,
+                                 "no decrease above the round-off of f",
+                                 TerminationType::kFunctionTolerance));
+      ++summary->rejected_steps;
+      lambda = std::max(lambda * nu, options.min_damping * sub->scale());
+      nu *= 2.0;
+      continue;
+    }
+    if (!r.exact()) ++summary->inexact_retractions;
+
+    // Accepted.
+    const double t = unmeasured ? 1.0 : 2.0 * rho - 1.0;  // an unmeasured step: as rho = 1
+    lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - t * t * t),
+                      options.min_damping * sub->scale());
+    nu = 2.0;
+    qp_trouble = false;
+    row = IterationSummary{};
+    row.iteration = summary->iterations + 1;
+    row.step_norm = sub->step_norm();
+    row.step_size = lambda;
+    row.retraction_iterations = inner;
+    row.max_violation = r.violation;
+    inner = 0;
+    summary->max_violation = std::max(summary->max_violation, r.violation);
+    const double f_old = f;
+    const double gnorm_old = sub->gradient_norm();
+    sub->Accept();
+    ++summary->iterations;
+    if (!sub->Linearize(summary)) {
+      summary->final_cost = f_new;
+      summary->total_time_s = clock.seconds();
+      return std::move(*summary);
+    }
+    row.cost = sub->cost();
+    row.cost_change = f_old - sub->cost();
+    row.gradient_norm = sub->gradient_norm();
+    row.num_active = sub->num_active();
+    row.time_s = clock.seconds();
+    if (!InvokeCallbacks(row, sub->point(), callbacks...))
+      return finish(TerminationType::kUserStop);
+    if (sub->gradient_norm() <= options.gradient_tolerance)
+      return finish(TerminationType::kConvergence);
+    // Relative to f itself (not max(1, |f|)), so that scaling the cost changes nothing.
+    if (options.function_tolerance > 0.0 &&
+        std::abs(f_old - sub->cost()) <= options.function_tolerance * std::abs(f_old))
+      return finish(TerminationType::kFunctionTolerance);
+    if (row.step_norm <= options.step_tolerance * (1.0 + sub->point_norm()))
+      return finish(TerminationType::kFunctionTolerance);
+    // A step whose decrease is below f's round-off proves nothing about f; it is progress
+    // only if it made the projected gradient smaller.
+    if (unmeasured && !(sub->gradient_norm() < gnorm_old))
+      return finish(NoProgress(sub->frame_status(), summary,
+                               "f and the gradient stopped decreasing",
+                               TerminationType::kFunctionTolerance));
+  }
+}
+
+// The dense fixed-size Subproblem: a CMC (or product) M with its frame, a dense model A and
+// the step QP of cmc/qp.hpp. Fixed sizes throughout, so a solve makes no heap allocation.
+template <class Model, class M, class Cost, class Retraction>
+class DenseSubproblem {
+  using Point = typename M::Point;
+  using Tangent = typename M::Tangent;
+  static constexpr int n_max = M::kTangentSize;
+  static constexpr int ng_max = M::kNumInequalities;
+  using Square = Matrix<n_max, n_max>;
+
+ public:
+  DenseSubproblem(const M& manifold, const Cost& cost, const TrustRegionOptions& options,
+                  const Retraction& policy, Point* x)
+      : manifold_(manifold), cost_(cost), options_(options), policy_(policy), x_(x),
+        n_(manifold.tangent_size()), ng_(manifold.num_inequalities()) {}
+
+  // The CMC, the cost, its gradient and the model at *x.
+  bool Linearize(Summary* summary) {
+    if (!LinearizeWithCost(
+            manifold_, *x_, options_.tolerances,
+            [&](const typename M::Frame& fr, double* fx, Point* gx) {
+              return model_.Gradient(manifold_, cost_, *x_, fr, fx, gx);
+            },
+            &frame_, &f_, &grad_, &d_, &theta_cone_, summary, &frame_status_))
+      return false;
+    num_active_ = static_cast<int>(summary->active_set.size());
+    if (model_.Hessian(manifold_, cost_, *x_, grad_, options_, &frame_, &A_, summary) !=
+        EvalStatus::kOk) {
+      summary->termination = TerminationType::kEvaluationFailed;
+      summary->message = "the model Hessian could not be evaluated";
+      return false;
+    }
+    G_.setZero(ng_, n_);
+    gvals_.setZero(ng_);
+    manifold_.InequalityRows(frame_, 0, 0, &G_, &gvals_);
+    scale_ = std::max(1.0, n_ > 0 ? A_.diagonal().cwiseAbs().maxCoeff() : 1.0);
+    if constexpr (!Model::kSemidefinite) {  // a Gauss-Newton J^T J needs none of this
+      if (ng_ > 0) {
+        multipliers_.setZero(ng_);
+        manifold_.InequalityMultipliers(frame_, 0, &multipliers_);
+        Convexify(G_, multipliers_, options_.min_damping * scale_, scale_, &A_);
+      }
+    }
+    return true;
   }
 
+  double cost() const { return f_; }
+  double gradient_norm() const { return theta_cone_.norm(); }
+  double cost_gradient_norm() const { return grad_.norm(); }
+  double scale() const { return scale_; }
+  int num_active() const { return num_active_; }
+  FrameStatus frame_status() const { return frame_status_; }
+  const Point& point() const { return *x_; }
+  double point_norm() const { return x_->norm(); }
+
+  QpInfo SolveStep(double lambda) {
+    Square H = A_;
+    H.diagonal().array() += lambda;
+    const BoundedVector<ng_max> b = -gvals_.cwiseMax(0.0);
+    return SolveConvexQp(H, d_, G_, b, &theta_, &working_);
+  }
+  double Predicted() const {
+    return -(d_.dot(theta_) + 0.5 * theta_.dot(A_.lazyProduct(theta_)));
+  }
+  // The model's largest decrease along theta_cone: |t|^4 / (2 t^T A t), infinite when the
+  // model is not convex along it.
+  double CauchyDecrease() const {
+    const double tt = theta_cone_.squaredNorm();
+    const double tAt = theta_cone_.dot(A_.lazyProduct(theta_cone_));
+    return tAt > 0.0 ? tt * tt / (2.0 * tAt) : std::numeric_limits<double>::infinity();
+  }
+  RetractionResult Retract() {
+    v_ = manifold_.ToAmbient(frame_, theta_);
+    return manifold_.Retract(policy_, frame_, v_, &y_);
+  }
+  EvalStatus Decrease(double* f_new, double* actual) const {
+    return model_.Decrease(cost_, *x_, y_, f_, f_new, actual);
+  }
+  double normal_motion() const { return (y_ - *x_ - v_).norm(); }
+  double step_norm() const { return (y_ - *x_).norm(); }
+  void Accept() { *x_ = y_; }
+
+ private:
+  const M& manifold_;
+  const Cost& cost_;
+  const TrustRegionOptions& options_;
+  const Retraction& policy_;
+  Point* x_;
+  const Model model_{};
+  const int n_, ng_;
+  typename M::Frame frame_{};
+  FrameStatus frame_status_ = FrameStatus::kOk;
+  double f_ = 0.0;
+  Point grad_, v_, y_;
+  Tangent d_, theta_cone_, theta_;
+  Square A_;
+  BoundedRowsMatrix<ng_max, n_max> G_;
+  BoundedVector<ng_max> gvals_, multipliers_;
+  FlagList<ng_max> working_;
+  int num_active_ = 0;
+  double scale_ = 1.0;  // max(1, max |diag A|) before convexification: the unit of lambda
+};
+
+template <class Model, class Retraction>
+class TrustRegionDriver {
  public:
   TrustRegionOptions options;
   Retraction retraction;
@@ -134,11 +399,6 @@ class TrustRegionDriver {
   template <class M, class Cost, class... Callbacks>
   Summary Solve(const M& manifold, const Cost& cost, typename M::Point* x,
                 Callbacks&&... callbacks) const {
-    using Point = typename M::Point;
-    using Tangent = typename M::Tangent;
-    constexpr int n_max = M::kTangentSize;
-    constexpr int ng_max = M::kNumInequalities;
-    using Square = Matrix<n_max, n_max>;
     Stopwatch clock;
     Summary summary;
     summary.solver = Model::kName;
@@ -153,185 +413,8 @@ class TrustRegionDriver {
       summary.total_time_s = clock.seconds();
       return summary;
     }
-    const Model model;
-    const int n = manifold.tangent_size();
-    const int ng = manifold.num_inequalities();
-
-    typename M::Frame frame{};
-    FrameStatus frame_status = FrameStatus::kOk;
-    double f = 0.0;
-    Point grad;
-    Tangent d, theta_cone;
-    Square A;
-    BoundedRowsMatrix<ng_max, n_max> G;
-    BoundedVector<ng_max> gvals, multipliers;
-    int num_active = 0;
-    double scale = 1.0;  // max(1, max |diag A|) before convexification: the unit of lambda
-
-    // The CMC, the cost, its gradient and the model at *x.
-    auto linearize = [&]() {
-      if (!LinearizeWithCost(
-              manifold, *x, options.tolerances,
-              [&](const typename M::Frame& fr, double* fx, Point* gx) {
-                return model.Gradient(manifold, cost, *x, fr, fx, gx);
-              },
-              &frame, &f, &grad, &d, &theta_cone, &summary, &frame_status))
-        return false;
-      num_active = static_cast<int>(summary.active_set.size());
-      if (model.Hessian(manifold, cost, *x, grad, options, &frame, &A, &summary) !=
-          EvalStatus::kOk) {
-        summary.termination = TerminationType::kEvaluationFailed;
-        summary.message = "the model Hessian could not be evaluated";
-        return false;
-      }
-      G.setZero(ng, n);
-      gvals.setZero(ng);
-      manifold.InequalityRows(frame, 0, 0, &G, &gvals);
-      scale = std::max(1.0, n > 0 ? A.diagonal().cwiseAbs().maxCoeff() : 1.0);
-      if constexpr (!Model::kSemidefinite) {  // a Gauss-Newton J^T J needs none of this
-        if (ng > 0) {
-          multipliers.setZero(ng);
-          manifold.InequalityMultipliers(frame, 0, &multipliers);
-          Convexify(G, multipliers, options.min_damping * scale, scale, &A);
-        }
-      }
-      return true;
-    };
-    auto finish = [&](TerminationType t) {
-      return Finish(&summary, t, f, theta_cone.norm(), clock);
-    };
-
-    if (!linearize()) {
-      summary.total_time_s = clock.seconds();
-      return summary;
-    }
-    summary.initial_cost = f;
-    IterationSummary row = StartRow(summary, f, theta_cone.norm(), clock);
-    if (!InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
-
-    double lambda = options.initial_damping * scale;
-    double nu = 2.0;
-    bool qp_trouble = false;  // a step QP failed its certificate since the last accepted step
-    FlagList<ng_max> working;
-    Point y;
-    int inner = 0;
-    for (int k = 0;; ++k) {
-      if (theta_cone.norm() <= options.gradient_tolerance)
-        return finish(TerminationType::kConvergence);
-      if (k >= options.max_iterations) return finish(TerminationType::kMaxIterations);
-      if (lambda > options.max_damping * scale) {
-        if (qp_trouble) {
-          summary.message = "step QP: no certified solution up to max_damping";
-          return finish(TerminationType::kQpFailed);
-        }
-        return finish(NoProgress(frame_status, &summary,
-                                 "damping exceeded max_damping: no acceptable step"));
-      }
-
-      // Damped step QP; theta = 0 is feasible (g >= 0 up to the feasibility tolerance).
-      Square H = A;
-      H.diagonal().array() += lambda;
-      const BoundedVector<ng_max> b = -gvals.cwiseMax(0.0);
-      Tangent theta;
-      const QpInfo qp = SolveConvexQp(H, d, G, b, &theta, &working);
-      // A + lambda I not positive definite, or a step whose KKT certificate failed (rare:
-      // badly conditioned data): more damping fixes both.
-      if (qp.status == QpStatus::kIndefinite || qp.status == QpStatus::kNumericalFailure) {
-        qp_trouble = qp_trouble || qp.status == QpStatus::kNumericalFailure;
-        ++summary.rejected_steps;
-        lambda = std::max(lambda * nu, 1e-8 * scale);
-        nu *= 2.0;
-        continue;
-      }
-      if (qp.status != QpStatus::kSolved && qp.status != QpStatus::kMaxIterations) {
-        summary.message = std::string("step QP: ") + ToString(qp.status);
-        return finish(TerminationType::kQpFailed);
-      }
-      const double predicted = -(d.dot(theta) + 0.5 * theta.dot(A.lazyProduct(theta)));
-      const Point v = manifold.ToAmbient(frame, theta);
-      const RetractionResult r = manifold.Retract(policy, frame, v, &y);
-      ++summary.retractions;
-      inner += r.iterations;
-      double f_new = std::numeric_limits<double>::infinity();
-      double actual = -std::numeric_limits<double>::infinity();
-      if (r.ok()) {
-        ++summary.cost_evaluations;
-        if (model.Decrease(cost, *x, y, f, &f_new, &actual) != EvalStatus::kOk) {
-          f_new = std::numeric_limits<double>::infinity();
-          actual = -std::numeric_limits<double>::infinity();
-        }
-      } else {
-        ++summary.failed_retractions;
-      }
-      // Near a minimizer a Newton step's predicted decrease sinks below f's round-off, where
-      // rho is noise: such a step is taken when f did not rise beyond what round-off and the
-      // retraction explain, and judged by the gradient it leaves (below), rather than
-      // rejected into ever larger damping.
-      const bool unmeasured = predicted <= RoundOff(f);
-      const double rho = predicted > 0.0 ? actual / predicted : (actual >= 0.0 ? 1.0 : -1.0);
-      const bool acceptable =
-          r.ok() && std::isfinite(f_new) &&
-          (unmeasured ? UnmeasuredStepAcceptable(actual, f, grad.norm(), (y - *x - v).norm())
-                      : rho > options.min_ratio && actual >= 0.0);
-      if (!acceptable) {
-        // An unmeasured step that f refuted: x is stationary to machine precision when the
-        // model could not do better anyway, i.e. the best decrease along the projected
-        // gradient, |theta_c|^4 / (2 theta_c^T A theta_c), is below the round-off too. (A tiny
-        // prediction alone can come from heavy damping or a step blocked by a nearly active
-        // constraint.)
-        if (r.ok() && unmeasured && CauchyDecrease(A, theta_cone) <= RoundOff(f))
-          return finish(NoProgress(frame_status, &summary, "no decrease above the round-off of f",
-                                   TerminationType::kFunctionTolerance));
-        ++summary.rejected_steps;
-        lambda = std::max(lambda * nu, options.min_damping * scale);
-        nu *= 2.0;
-        continue;
-      }
-      if (!r.exact()) ++summary.inexact_retractions;
-
-      // Accepted.
-      const double t = unmeasured ? 1.0 : 2.0 * rho - 1.0;  // an unmeasured step: as rho = 1
-      lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - t * t * t),
-                        options.min_damping * scale);
-      nu = 2.0;
-      qp_trouble = false;
-      row = IterationSummary{};
-      row.iteration = summary.iterations + 1;
-      row.step_norm = (y - *x).norm();
-      row.step_size = lambda;
-      row.retraction_iterations = inner;
-      row.max_violation = r.violation;
-      inner = 0;
-      summary.max_violation = std::max(summary.max_violation, r.violation);
-      const double f_old = f;
-      const double gnorm_old = theta_cone.norm();
-      *x = y;
-      ++summary.iterations;
-      if (!linearize()) {
-        summary.final_cost = f_new;
-        summary.total_time_s = clock.seconds();
-        return summary;
-      }
-      row.cost = f;
-      row.cost_change = f_old - f;
-      row.gradient_norm = theta_cone.norm();
-      row.num_active = num_active;
-      row.time_s = clock.seconds();
-      if (!InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
-      if (theta_cone.norm() <= options.gradient_tolerance)
-        return finish(TerminationType::kConvergence);
-      // Relative to f itself (not max(1, |f|)), so that scaling the cost changes nothing.
-      if (options.function_tolerance > 0.0 &&
-          std::abs(f_old - f) <= options.function_tolerance * std::abs(f_old))
-        return finish(TerminationType::kFunctionTolerance);
-      if (row.step_norm <= options.step_tolerance * (1.0 + x->norm()))
-        return finish(TerminationType::kFunctionTolerance);
-      // A step whose decrease is below f's round-off proves nothing about f; it is progress
-      // only if it made the projected gradient smaller.
-      if (unmeasured && !(theta_cone.norm() < gnorm_old))
-        return finish(NoProgress(frame_status, &summary, "f and the gradient stopped decreasing",
-                                 TerminationType::kFunctionTolerance));
-    }
+    DenseSubproblem<Model, M, Cost, Retraction> sub(manifold, cost, options, policy, x);
+    return RunTrustRegion(options, &sub, &summary, clock, callbacks...);
   }
 };
 

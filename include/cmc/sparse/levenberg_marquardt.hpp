@@ -1,0 +1,640 @@
+// cmc/sparse/levenberg_marquardt.hpp: Levenberg-Marquardt over a whole cmc::Problem (a factor
+// graph), the sparse counterpart of cmc::LevenbergMarquardt. Its cost grows linearly with the
+// number of components (knots of a trajectory): each component is linearized and retracted on
+// its own, and the model couples only the components that a cost factor joins.
+//
+//   cmc::sparse::LevenbergMarquardt lm;
+//   lm.options.max_iterations = 100;
+//   lm.num_threads = 2;                                // components in parallel; same answer
+//   Eigen::VectorXd x = problem.initial_point();      // problem: finalized cmc::Problem
+//   cmc::Summary s = lm.Solve(problem, &x, cmc::PrintProgress{std::cout});
+//   if (s.IsSolutionUsable()) use(x);                  // every constraint holds at x
+//
+// It runs the dense drivers' trust-region loop (internal::RunTrustRegion in
+// cmc/internal/trust_region_core.hpp: the same ratio test, damping, stopping rules, Summary and
+// statuses); only the Subproblem differs:
+//  - tangent coordinates: theta = [theta_0; ...; theta_{C-1}; free variables], theta_c in the
+//    orthonormal basis B_c of component c (cmc/sparse/component_frame.hpp);
+//  - model: the Gauss-Newton A = sum_k (J_k B)^T (J_k B) over the cost factors k, where J_k B
+//    has one dense block per component (or free variable) that cost k reads, so A is block
+//    sparse with the costs' coupling pattern (block tridiagonal for a trajectory);
+//  - step: argmin d.theta + 0.5 theta^T (A + lambda I) theta s.t. each component's inequality
+//    rows in its tangent coordinates (active ones: the cone; inactive ones: linearized), solved
+//    exactly by cmc/sparse/step_qp.hpp;
+//  - retraction: each component's metric projection (cmc/sparse/component_projection.hpp);
+//    free variables move by their step.
+// With TrustRegionOptions::constraint_curvature (the default) the model also has the
+// constraints' curvature, -B_c^T (sum nu_i hess h_i + sum mu_j hess g_j) B_c, in each
+// component's diagonal block (differenced Jacobians along B_c: n_c component evaluations per
+// component and iteration), as the dense LM has: without it convergence is linear wherever the
+// residual is not zero at the solution on curved constraints.
+//
+// Threads: num_threads > 1 linearizes, projects onto the cones and retracts the components in
+// parallel (cmc/sparse/parallel.hpp); every result is combined in component order, so the
+// answer is bitwise the same for any num_threads.
+//
+// Active set in the Summary: an inequality of component c, row i of its g, has the index
+// (number of inequality rows of components 0..c-1) + i.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <map>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/SparseCore>
+
+#include "cmc/callbacks.hpp"
+#include "cmc/internal/trust_region_core.hpp"
+#include "cmc/problem.hpp"
+#include "cmc/sparse/component_frame.hpp"
+#include "cmc/sparse/component_projection.hpp"
+#include "cmc/sparse/parallel.hpp"
+#include "cmc/sparse/step_qp.hpp"
+
+namespace cmc::sparse {
+
+namespace internal {
+
+inline std::string DescribeFactorFailure(const Problem& problem, int factor, EvalStatus s) {
+  if (factor < 0 || factor >= problem.num_factors())
+    return std::string("a bad evaluation call: ") + ToString(s);
+  return "factor " + std::to_string(factor) + " (" + ToString(problem.factor(factor).kind) +
+         "): " + ToString(s);
+}
+
+// The Subproblem of internal::RunTrustRegion for a cmc::Problem (see the file comment).
+class SparseSubproblem {
+ public:
+  SparseSubproblem(const Problem& problem, const TrustRegionOptions& options,
+                   const ComponentProjection& policy, int num_threads, Eigen::VectorXd* x)
+      : problem_(problem), options_(options), policy_(policy), threads_(num_threads), x_(x) {
+    const int C = problem.num_components();
+    frames_.resize(static_cast<std::size_t>(C));
+    for (int c = 0; c < C; ++c)
+      workspaces_.push_back(std::make_unique<ComponentProjection::Workspace>());
+    points_.resize(static_cast<std::size_t>(C));
+    moved_.resize(static_cast<std::size_t>(C));
+    theta_c_.resize(static_cast<std::size_t>(C));
+    cone_status_.resize(static_cast<std::size_t>(C));
+    frame_status_c_.resize(static_cast<std::size_t>(C));
+    results_.resize(static_cast<std::size_t>(C));
+    curvature_.resize(static_cast<std::size_t>(C));
+    mu_.resize(static_cast<std::size_t>(C));
+    free_block_.assign(static_cast<std::size_t>(problem.num_variables()), -1);
+    const std::vector<int>& free = problem.free_variables();
+    for (std::size_t i = 0; i < free.size(); ++i)
+      free_block_[static_cast<std::size_t>(free[i])] = C + static_cast<int>(i);
+    ineq_offset_.assign(static_cast<std::size_t>(C) + 1, 0);
+    for (int c = 0; c < C; ++c)
+      ineq_offset_[At(c) + 1] = ineq_offset_[At(c)] + problem.component(c).num_inequalities;
+  }
+
+  bool Linearize(Summary* summary) {
+    const int C = problem_.num_components();
+    const Tolerances& tol = options_.tolerances;
+    for (int c = 0; c < C; ++c) problem_.GatherComponent(c, *x_, &points_[At(c)]);
+    ParallelFor(C, threads_, [&](int c) {
+      frame_status_c_[At(c)] = sparse::Linearize(problem_, c, points_[At(c)], tol, &frames_[At(c)]);
+    });
+    frame_status_ = FrameStatus::kOk;
+    for (int c = 0; c < C; ++c) {
+      const FrameStatus s = frame_status_c_[At(c)];
+      if (s == FrameStatus::kEvaluationFailed) {
+        summary->termination = TerminationType::kEvaluationFailed;
+        const ComponentEvaluation& e = frames_[At(c)].eval;
+        summary->message = "at an iterate, component " + std::to_string(c) + ": " +
+                           DescribeFactorFailure(problem_, e.failed_factor, e.status);
+        return false;
+      }
+      if (!IsUsable(s)) {
+        summary->termination = TerminationType::kRankDeficient;
+        summary->message = "component " + std::to_string(c) + ": " + ToString(s);
+        return false;
+      }
+      if (s == FrameStatus::kActiveRankDeficient) frame_status_ = s;
+    }
+    if (!layout_ready_) SetUpLayout();
+
+    ++summary->gradient_evaluations;
+    if (problem_.EvaluateCosts(*x_, &costs_, true) != EvalStatus::kOk) {
+      summary->termination = costs_.status == EvalStatus::kWrongSize
+                                 ? TerminationType::kInvalidInput
+                                 : TerminationType::kEvaluationFailed;
+      summary->message = "the cost at an iterate: " +
+                         DescribeFactorFailure(problem_, costs_.failed_factor, costs_.status);
+      return false;
+    }
+    f_ = costs_.cost;
+    AssembleModel();
+
+    // The cone-projected gradient, per component (free variables: no cone).
+    theta_cone_.resize(n_);
+    ParallelFor(C, threads_, [&](int c) {
+      cone_status_[At(c)] = ProjectOntoCone(
+          &frames_[At(c)], -d_.segment(offset_[At(c)], size_[At(c)]), &theta_c_[At(c)]).status;
+    });
+    for (int c = 0; c < C; ++c) {
+      if (cone_status_[At(c)] != QpStatus::kSolved) {
+        summary->termination = TerminationType::kQpFailed;
+        summary->message = "cone projection of component " + std::to_string(c) + ": " +
+                           ToString(cone_status_[At(c)]);
+        return false;
+      }
+      theta_cone_.segment(offset_[At(c)], size_[At(c)]) = theta_c_[At(c)];
+    }
+    for (std::size_t b = static_cast<std::size_t>(C); b < size_.size(); ++b)
+      theta_cone_.segment(offset_[b], size_[b]) = -d_.segment(offset_[b], size_[b]);
+
+    summary->active_set.clear();
+    num_active_ = 0;
+    for (int c = 0; c < C; ++c) {
+      const ComponentFrame& F = frames_[At(c)];
+      std::size_t a = 0, e = 0;  // active and degenerate, merged in increasing order
+      while (a < F.active.size() || e < F.degenerate.size()) {
+        const bool take_active =
+            e >= F.degenerate.size() || (a < F.active.size() && F.active[a] < F.degenerate[e]);
+        summary->active_set.push_back(ineq_offset_[At(c)] +
+                                      (take_active ? F.active[a++] : F.degenerate[e++]));
+        ++num_active_;
+      }
+    }
+
+    // The step QP's rows: every inequality in tangent coordinates, b = -max(g, 0) so that
+    // theta = 0 is feasible. Degenerate rows, and inactive rows whose boundary meets the
+    // component at a shallow angle, are left out as in the dense path (Cmc::InequalityRows).
+    for (int c = 0; c < C; ++c) {
+      const ComponentFrame& F = frames_[At(c)];
+      QpBlock& blk = qp_blocks_[At(c)];
+      blk.rows = F.tangent_rows;
+      blk.lower = -F.eval.g.cwiseMax(0.0);
+      for (int i : F.degenerate) blk.rows.row(i).setZero();
+      for (Eigen::Index i = 0; i < F.eval.g.size(); ++i) {
+        if (F.eval.g[i] > 0.0 && F.tangent_rows.row(i).norm() <
+                                     cmc::internal::kMinStepRowSine * F.gradient_norms[i])
+          blk.rows.row(i).setZero();
+      }
+    }
+    const bool curvature = options_.constraint_curvature;
+    if (curvature) ParallelFor(C, threads_, [&](int c) { SubtractCurvature(c); });
+    // The unit of the damping, max(1, max |diag A|), before convexification (as the dense
+    // path's).
+    scale_ = 1.0;
+    for (int b = 0; b < static_cast<int>(size_.size()); ++b)
+      for (int i = 0; i < size_[At(b)]; ++i)
+        scale_ = std::max(scale_, std::abs(pair_values_[At(b)](i, i)));
+    // The curvature can make a component's block indefinite across the face of its blocking
+    // constraints; the dense path's remedy, per component (the cost's J^T J couples
+    // components only through a positive semidefinite term).
+    if (curvature) {
+      ParallelFor(C, threads_, [&](int c) {
+        if (qp_blocks_[At(c)].rows.rows() == 0) return;
+        cmc::internal::Convexify(qp_blocks_[At(c)].rows, mu_[At(c)],
+                                 options_.min_damping * scale_, scale_, &pair_values_[At(c)]);
+      });
+    }
+    WriteValues();
+    return true;
+  }
+
+  double cost() const { return f_; }
+  double gradient_norm() const { return theta_cone_.norm(); }
+  double cost_gradient_norm() const { return grad_norm_; }
+  double scale() const { return scale_; }
+  int num_active() const { return num_active_; }
+  FrameStatus frame_status() const { return frame_status_; }
+  const Eigen::VectorXd& point() const { return *x_; }
+  double point_norm() const { return x_->norm(); }
+  int tangent_size() const { return n_; }
+
+  QpInfo SolveStep(double lambda) {
+    H_ = A_;
+    for (int i = 0; i < n_; ++i) H_.valuePtr()[diag_[At(i)]] += lambda;
+    return qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
+  }
+  double Predicted() const {
+    return -(d_.dot(theta_) + 0.5 * theta_.dot(A_ * theta_));
+  }
+  double CauchyDecrease() const {
+    const double tt = theta_cone_.squaredNorm();
+    const double tAt = theta_cone_.dot(A_ * theta_cone_);
+    return tAt > 0.0 ? tt * tt / (2.0 * tAt) : std::numeric_limits<double>::infinity();
+  }
+
+  RetractionResult Retract() {
+    const int C = problem_.num_components();
+    y_ = *x_;
+    ParallelFor(C, threads_, [&](int c) {
+      const ComponentFrame& F = frames_[At(c)];
+      const Eigen::VectorXd v = ToAmbient(F, theta_.segment(offset_[At(c)], size_[At(c)]));
+      results_[At(c)] =
+          policy_.Retract(problem_, F, v, &moved_[At(c)], workspaces_[At(c)].get());
+      // |y_c - x_c - v_c|^2, kept per component for the sum below.
+      normal_c_[At(c)] = results_[At(c)].ok()
+                             ? (moved_[At(c)] - F.y - v).squaredNorm()
+                             : 0.0;
+    });
+    RetractionResult all;
+    double normal2 = 0.0;
+    for (int c = 0; c < C; ++c) {
+      all.Merge(results_[At(c)]);
+      if (results_[At(c)].ok()) problem_.ScatterComponent(c, moved_[At(c)], &y_);
+      normal2 += normal_c_[At(c)];
+    }
+    normal_motion_ = std::sqrt(normal2);
+    const std::vector<int>& free = problem_.free_variables();
+    for (std::size_t i = 0; i < free.size(); ++i) {
+      const std::size_t b = static_cast<std::size_t>(C) + i;
+      y_.segment(problem_.variable_offset(free[i]), size_[b]) +=
+          theta_.segment(offset_[b], size_[b]);
+    }
+    return all;
+  }
+
+  // f(x) - f(y) as 0.5 (r_x - r_y) . (r_x + r_y), free of the cancellation in f(x) - f(y).
+  EvalStatus Decrease(double* f_new, double* actual) {
+    const EvalStatus s = problem_.EvaluateCosts(y_, &costs_y_, false);
+    if (s != EvalStatus::kOk) return s;
+    *f_new = costs_y_.cost;
+    const Eigen::VectorXd& rx = costs_.residuals;
+    const Eigen::VectorXd& ry = costs_y_.residuals;
+    *actual = 0.5 * (rx - ry).dot(rx + ry);
+    return EvalStatus::kOk;
+  }
+  double normal_motion() const { return normal_motion_; }
+  double step_norm() const { return (y_ - *x_).norm(); }
+  void Accept() { *x_ = y_; }
+
+ private:
+  static std::size_t At(int i) { return static_cast<std::size_t>(i); }
+
+  // Where each block of each cost lands in tangent coordinates, and the pattern of A: done once
+  // (the tangent sizes are fixed by the problem's structure: a rank change stops the solve).
+  void SetUpLayout() {
+    const int C = problem_.num_components();
+    const std::vector<int>& free = problem_.free_variables();
+    const int nb = C + static_cast<int>(free.size());
+    offset_.assign(At(nb), 0);
+    size_.assign(At(nb), 0);
+    int n = 0;
+    for (int b = 0; b < nb; ++b) {
+      offset_[At(b)] = n;
+      size_[At(b)] = b < C ? frames_[At(b)].tangent_size()
+                           : problem_.variable_size(free[At(b - C)]);
+      n += size_[At(b)];
+    }
+    n_ = n;
+    normal_c_.assign(At(C), 0.0);
+    // One QP block per tangent block; a free variable's has no rows.
+    qp_blocks_.assign(At(nb), QpBlock{});
+    for (int b = 0; b < nb; ++b) {
+      qp_blocks_[At(b)].offset = offset_[At(b)];
+      qp_blocks_[At(b)].size = size_[At(b)];
+      qp_blocks_[At(b)].rows.resize(0, size_[At(b)]);
+    }
+    // Blocks per cost, and the pairs of blocks (p <= q) that A couples; every block's own
+    // diagonal pair exists, so that damping reaches a block that no cost reads.
+    std::map<std::pair<int, int>, int> pair_index;
+    auto pair_of = [&](int p, int q) {
+      const auto key = std::make_pair(std::min(p, q), std::max(p, q));
+      const auto it = pair_index.find(key);
+      if (it != pair_index.end()) return it->second;
+      const int k = static_cast<int>(pairs_.size());
+      pairs_.push_back(key);
+      pair_index.emplace(key, k);
+      return k;
+    };
+    for (int b = 0; b < nb; ++b) pair_of(b, b);
+    const int nc = static_cast<int>(problem_.costs().size());
+    cost_layout_.assign(At(nc), CostLayout{});
+    for (int k = 0; k < nc; ++k) {
+      const FactorInfo& info = problem_.factor(problem_.costs()[At(k)].factor);
+      CostLayout& L = cost_layout_[At(k)];
+      for (std::size_t j = 0; j < info.variables.size(); ++j) {
+        const int v = info.variables[j];
+        const int c = problem_.component_of(v);
+        const int blk = c >= 0 ? c : free_block_[At(v)];
+        L.block_of.push_back(blk);
+        L.row_in_block.push_back(c >= 0 ? problem_.local_offset(v) : 0);
+        if (std::find(L.blocks.begin(), L.blocks.end(), blk) == L.blocks.end())
+          L.blocks.push_back(blk);
+      }
+      std::sort(L.blocks.begin(), L.blocks.end());
+      for (int blk : L.block_of)
+        L.slot.push_back(static_cast<int>(
+            std::find(L.blocks.begin(), L.blocks.end(), blk) - L.blocks.begin()));
+      int col = 0;
+      for (int blk : L.blocks) {
+        L.columns.push_back(col);
+        col += size_[At(blk)];
+      }
+      L.width = col;
+      for (std::size_t i = 0; i < L.blocks.size(); ++i)
+        for (std::size_t j = i; j < L.blocks.size(); ++j)
+          L.pairs.push_back(pair_of(L.blocks[i], L.blocks[j]));
+    }
+    pair_values_.resize(pairs_.size());
+    for (std::size_t k = 0; k < pairs_.size(); ++k)
+      pair_values_[k].setZero(size_[At(pairs_[k].first)], size_[At(pairs_[k].second)]);
+
+    // The pattern of A (both triangles, every entry of every coupled pair of blocks), built in
+    // column order so that AssembleModel can write the values in place.
+    column_blocks_.assign(At(nb), {});
+    for (std::size_t k = 0; k < pairs_.size(); ++k) {
+      const int p = pairs_[k].first, q = pairs_[k].second;
+      column_blocks_[At(q)].push_back({p, static_cast<int>(k), false});
+      if (p != q) column_blocks_[At(p)].push_back({q, static_cast<int>(k), true});
+    }
+    for (auto& list : column_blocks_)
+      std::sort(list.begin(), list.end(),
+                [](const BlockRef& a, const BlockRef& b) { return a.block < b.block; });
+    A_.resize(n_, n_);
+    Eigen::VectorXi per_column(n_);
+    for (int q = 0; q < nb; ++q) {
+      int rows = 0;
+      for (const BlockRef& r : column_blocks_[At(q)]) rows += size_[At(r.block)];
+      per_column.segment(offset_[At(q)], size_[At(q)]).setConstant(rows);
+    }
+    A_.reserve(per_column);
+    diag_.assign(At(n_), 0);
+    for (int q = 0; q < nb; ++q)
+      for (int j = 0; j < size_[At(q)]; ++j)
+        for (const BlockRef& r : column_blocks_[At(q)])
+          for (int i = 0; i < size_[At(r.block)]; ++i)
+            A_.insert(offset_[At(r.block)] + i, offset_[At(q)] + j) = 0.0;
+    A_.makeCompressed();
+    for (int j = 0; j < n_; ++j) {
+      for (int e = A_.outerIndexPtr()[j]; e < A_.outerIndexPtr()[j + 1]; ++e)
+        if (A_.innerIndexPtr()[e] == j) diag_[At(j)] = e;
+    }
+    d_.setZero(n_);
+    theta_.setZero(n_);
+    working_.assign(At(nb), FlagList<Dynamic>());
+    layout_ready_ = true;
+  }
+
+  // d = B^T grad f and A = sum_k (J_k B)^T (J_k B), one dense block product per coupled pair.
+  void AssembleModel() {
+    const int C = problem_.num_components();
+    d_.setZero(n_);
+    for (Eigen::MatrixXd& P : pair_values_) P.setZero();
+    grad_.setZero(x_->size());
+    const int nc = static_cast<int>(cost_layout_.size());
+    for (int k = 0; k < nc; ++k) {
+      const CostLayout& L = cost_layout_[At(k)];
+      const FactorInfo& info = problem_.factor(problem_.costs()[At(k)].factor);
+      const auto r = costs_.Residual(k);
+      RB_.setZero(r.size(), L.width);
+      for (std::size_t j = 0; j < L.block_of.size(); ++j) {
+        const int blk = L.block_of[j];
+        const int col = L.columns[At(L.slot[j])];
+        const auto J = costs_.JacobianBlock(k, static_cast<int>(j));
+        grad_.segment(problem_.variable_offset(info.variables[j]), J.cols()).noalias() +=
+            J.transpose() * r;
+        if (blk < C) {
+          RB_.middleCols(col, size_[At(blk)]).noalias() +=
+              J * frames_[At(blk)].basis.middleRows(L.row_in_block[j], J.cols());
+        } else {
+          RB_.middleCols(col, size_[At(blk)]) += J;
+        }
+      }
+      std::size_t pk = 0;
+      for (std::size_t i = 0; i < L.blocks.size(); ++i) {
+        const auto Ri = RB_.middleCols(L.columns[i], size_[At(L.blocks[i])]);
+        d_.segment(offset_[At(L.blocks[i])], Ri.cols()).noalias() += Ri.transpose() * r;
+        for (std::size_t j = i; j < L.blocks.size(); ++j, ++pk) {
+          const auto Rj = RB_.middleCols(L.columns[j], size_[At(L.blocks[j])]);
+          pair_values_[At(L.pairs[pk])].noalias() += Ri.transpose() * Rj;
+        }
+      }
+    }
+    grad_norm_ = grad_.norm();
+  }
+
+  // A's values in its column order (the pattern of SetUpLayout), from the pair blocks.
+  void WriteValues() {
+    double* val = A_.valuePtr();
+    const int nb = static_cast<int>(size_.size());
+    for (int q = 0; q < nb; ++q)
+      for (int j = 0; j < size_[At(q)]; ++j)
+        for (const BlockRef& ref : column_blocks_[At(q)]) {
+          const Eigen::MatrixXd& P = pair_values_[At(ref.pair)];
+          const int m = size_[At(ref.block)];
+          if (!ref.transposed) {
+            for (int i = 0; i < m; ++i) *val++ = P(i, j);
+          } else {
+            for (int i = 0; i < m; ++i) *val++ = P(j, i);
+          }
+        }
+  }
+
+  // A_cc -= sym(B^T C B) with C = sum nu_i hess h_i + sum mu_j hess g_j of component c: the
+  // constraints' curvature in the Gauss-Newton model (as cmc::LevenbergMarquardt's), nu by
+  // least squares on grad f, mu the cone multipliers. C B is differenced from the component's
+  // Jacobians along the columns of B (n_c component evaluations). Where a probe cannot be
+  // evaluated the block keeps the Gauss-Newton model.
+  void SubtractCurvature(int c) {
+    const ComponentFrame& F = frames_[At(c)];
+    const int nt = size_[At(c)];
+    Eigen::VectorXd& mu = mu_[At(c)];
+    mu.setZero(F.eval.g.size());
+    for (std::size_t k = 0; k < F.active.size() &&
+                            static_cast<Eigen::Index>(k) < F.cone_multipliers.size();
+         ++k)
+      mu[F.active[k]] = F.cone_multipliers[static_cast<Eigen::Index>(k)];
+    if (nt == 0 || F.eval.h.size() + F.eval.g.size() == 0) return;
+    Curvature& w = curvature_[At(c)];
+    problem_.GatherComponent(c, grad_, &w.grad);
+    EstimateEqualityMultipliers(F, w.grad, &w.nu);
+    const Eigen::VectorXd base = F.eval.J_h_x.transpose() * w.nu + F.eval.J_g_x.transpose() * mu;
+    const double eps = 1.5e-8 * std::max(1.0, F.y.cwiseAbs().maxCoeff());
+    w.CB.resize(F.y.size(), nt);
+    for (int k = 0; k < nt; ++k) {
+      w.trial = F.y + eps * F.basis.col(k);
+      if (problem_.EvaluateComponentLocal(c, w.trial, &w.probe, true) != EvalStatus::kOk) return;
+      w.CB.col(k) =
+          (w.probe.J_h_x.transpose() * w.nu + w.probe.J_g_x.transpose() * mu - base) / eps;
+    }
+    TransposeProduct(F.basis, w.CB, &w.M);
+    if (!w.M.allFinite()) return;
+    pair_values_[At(c)] -= 0.5 * (w.M + w.M.transpose());
+  }
+
+  struct Curvature {  // scratch of SubtractCurvature, one per component
+    Eigen::VectorXd grad, nu, trial;
+    Eigen::MatrixXd CB, M;
+    ComponentEvaluation probe;
+  };
+
+  struct CostLayout {
+    std::vector<int> block_of;      // per factor block: the tangent block it lands in
+    std::vector<int> row_in_block;  // per factor block: its offset in the component's point
+    std::vector<int> slot;          // per factor block: its index in `blocks`
+    std::vector<int> blocks;        // the tangent blocks the cost reads, increasing
+    std::vector<int> columns;       // their first column in J_k B
+    std::vector<int> pairs;         // pair index of (blocks[i], blocks[j]), i <= j, row-major
+    int width = 0;
+  };
+  struct BlockRef {
+    int block;        // row block
+    int pair;         // into pairs_
+    bool transposed;  // the pair is stored as (column block, row block)
+  };
+
+  const Problem& problem_;
+  const TrustRegionOptions& options_;
+  const ComponentProjection& policy_;
+  const int threads_;
+  Eigen::VectorXd* x_;
+
+  std::vector<ComponentFrame> frames_;
+  std::vector<std::unique_ptr<ComponentProjection::Workspace>> workspaces_;  // not movable
+  std::vector<Eigen::VectorXd> points_, moved_, theta_c_;
+  std::vector<QpStatus> cone_status_;
+  std::vector<FrameStatus> frame_status_c_;
+  std::vector<RetractionResult> results_;
+  std::vector<double> normal_c_;
+  std::vector<Curvature> curvature_;
+  std::vector<Eigen::VectorXd> mu_;  // per component: cone multiplier of every inequality
+  std::vector<int> free_block_, ineq_offset_;
+
+  bool layout_ready_ = false;
+  std::vector<int> offset_, size_;
+  int n_ = 0;
+  std::vector<CostLayout> cost_layout_;
+  std::vector<std::pair<int, int>> pairs_;
+  std::vector<Eigen::MatrixXd> pair_values_;
+  std::vector<std::vector<BlockRef>> column_blocks_;
+  std::vector<int> diag_;
+  Eigen::MatrixXd RB_;
+
+  CostEvaluation costs_, costs_y_;
+  Eigen::SparseMatrix<double> A_, H_;
+  Eigen::VectorXd d_, theta_cone_, theta_, y_, grad_;
+  std::vector<QpBlock> qp_blocks_;
+  std::vector<FlagList<Dynamic>> working_;
+  BlockQp qp_;
+  FrameStatus frame_status_ = FrameStatus::kOk;
+  double f_ = 0.0, grad_norm_ = 0.0, scale_ = 1.0, normal_motion_ = 0.0;
+  int num_active_ = 0;
+};
+
+}  // namespace internal
+
+/// Levenberg-Marquardt on a finalized cmc::Problem (see the file comment).
+class LevenbergMarquardt {
+ public:
+  TrustRegionOptions options;
+  ComponentProjection retraction;
+  int num_threads = 1;  // components in parallel (1: the calling thread only)
+
+  template <class... Callbacks>
+  Summary Solve(const Problem& problem, Eigen::VectorXd* x, Callbacks&&... callbacks) const {
+    cmc::internal::Stopwatch clock;
+    Summary summary;
+    summary.solver = "sparse-levenberg-marquardt";
+    std::string why;
+    ComponentProjection policy = retraction;
+    policy.mutable_options().tolerances = options.tolerances;
+    if (!options.IsValid(&why) || !policy.IsValid(&why) ||
+        !problem.finalized() || x == nullptr || x->size() != problem.ambient_size() ||
+        num_threads < 1) {
+      summary.termination = TerminationType::kInvalidInput;
+      if (why.empty()) {
+        if (!problem.finalized()) {
+          why = "the problem is not finalized (call Problem::Finalize)";
+        } else if (x == nullptr || x->size() != problem.ambient_size()) {
+          why = "x must have the problem's ambient size (" +
+                std::to_string(problem.ambient_size()) + ")";
+        } else {
+          why = "num_threads must be at least 1";
+        }
+      }
+      summary.message = why;
+      return summary;
+    }
+    if (!PrepareStart(problem, policy, x, &summary, clock)) {
+      summary.total_time_s = clock.seconds();
+      return summary;
+    }
+    internal::SparseSubproblem sub(problem, options, policy, num_threads, x);
+    Summary out = cmc::internal::RunTrustRegion(options, &sub, &summary, clock, callbacks...);
+    out.tangent_dimension = sub.tangent_size();
+    return out;
+  }
+
+ private:
+  // x0 finite, every component feasible or projected onto its set (components in parallel).
+  bool PrepareStart(const Problem& problem, const ComponentProjection& policy, Eigen::VectorXd* x,
+                    Summary* summary, const cmc::internal::Stopwatch& clock) const {
+    for (Eigen::Index i = 0; i < x->size(); ++i) {
+      if (!std::isfinite((*x)[i])) {
+        summary->termination = TerminationType::kInvalidInput;
+        summary->message = "x0[" + std::to_string(i) + "] is not finite";
+        return false;
+      }
+    }
+    const double tol = options.tolerances.feasibility;
+    const int C = problem.num_components();
+    std::vector<double> v0(static_cast<std::size_t>(C));
+    std::vector<RetractionResult> r(static_cast<std::size_t>(C));
+    std::vector<Eigen::VectorXd> y(static_cast<std::size_t>(C));
+    ParallelFor(C, num_threads, [&](int c) {
+      const std::size_t i = static_cast<std::size_t>(c);
+      v0[i] = problem.MaxViolation(c, *x);
+      if (v0[i] > tol && std::isfinite(v0[i])) {
+        Eigen::VectorXd z;
+        problem.GatherComponent(c, *x, &z);
+        r[i] = policy.Project(problem, c, z, &y[i]);
+      }
+    });
+    double start = 0.0, after = 0.0;
+    for (int c = 0; c < C; ++c) {
+      const std::size_t i = static_cast<std::size_t>(c);
+      start = std::max(start, v0[i]);
+      if (!std::isfinite(v0[i])) {
+        summary->start_violation = v0[i];
+        summary->termination = TerminationType::kEvaluationFailed;
+        summary->message = "at x0, component " + std::to_string(c) +
+                           ": a constraint cannot be evaluated";
+        return false;
+      }
+      summary->projection_iterations += r[i].iterations;
+      if (v0[i] <= tol) {
+        after = std::max(after, v0[i]);
+        continue;
+      }
+      if (!r[i].ok()) {
+        summary->start_violation = start;
+        summary->termination = TerminationType::kInfeasibleStart;
+        char buf[128];
+        std::snprintf(buf, sizeof buf, " (violation %.3g, tolerance %.3g, %d iterations)",
+                      r[i].violation, tol, r[i].iterations);
+        summary->message = "projection of component " + std::to_string(c) +
+                           " of x0 failed: " + ToString(r[i].status) + buf;
+        return false;
+      }
+      after = std::max(after, r[i].violation);
+    }
+    summary->start_violation = start;
+    for (int c = 0; c < C; ++c) {
+      const std::size_t i = static_cast<std::size_t>(c);
+      if (v0[i] > tol) {
+        problem.ScatterComponent(c, y[i], x);
+        summary->start_projected = true;
+      }
+    }
+    summary->projection_time_s = summary->start_projected ? clock.seconds() : 0.0;
+    summary->max_violation = after;
+    summary->feasible_point = true;
+    return true;
+  }
+};
+
+}  // namespace cmc::sparse

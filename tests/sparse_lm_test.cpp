@@ -1,0 +1,252 @@
+// Tests of the sparse Levenberg-Marquardt driver (cmc/sparse/levenberg_marquardt.hpp): the same
+// minimizer as the dense driver on a problem written both ways, a closed-form optimum with an
+// active inequality, feasibility of every iterate, bitwise identical results with any number of
+// threads, infeasible and empty starts, and the bad-input statuses.
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include <catch2/catch.hpp>
+
+#include <cmc/cmc.hpp>
+#include <cmc/sparse/levenberg_marquardt.hpp>
+
+using cmc::Vector;
+
+namespace {
+
+// |p|^2 - radius2 = 0 (radius2 = -1: the empty set).
+struct OnCircle {
+  double radius2 = 1.0;
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<2>;
+  template <class T>
+  bool operator()(const Vector<2, T>& p, Vector<1, T>& h) const {
+    h[0] = p.squaredNorm() - radius2;
+    return true;
+  }
+};
+// p_y >= 0: the upper half circle.
+struct Upper {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<2>;
+  template <class T>
+  bool operator()(const Vector<2, T>& p, Vector<1, T>& g) const {
+    g[0] = p[1];
+    return true;
+  }
+};
+// r = p - target.
+struct Pull {
+  Vector<2> target;
+  static constexpr int kOutputSize = 2;
+  using Blocks = cmc::BlockSizes<2>;
+  template <class T>
+  bool operator()(const Vector<2, T>& p, Vector<2, T>& r) const {
+    r = p - target.cast<T>();
+    return true;
+  }
+};
+// r = p - q (a spring between two blocks).
+struct Spring {
+  static constexpr int kOutputSize = 2;
+  using Blocks = cmc::BlockSizes<2, 2>;
+  template <class T>
+  bool operator()(const Vector<2, T>& p, const Vector<2, T>& q, Vector<2, T>& r) const {
+    r = p - q;
+    return true;
+  }
+};
+
+constexpr int kPoints = 3;
+constexpr double kSpringSigma = 2.0;
+const Vector<2> kTargets[kPoints] = {Vector<2>(2.0, 0.5), Vector<2>(0.3, -1.0),
+                                     Vector<2>(-1.5, 1.0)};
+const Vector<2> kAnchor(3.0, 3.0);
+
+// Three points on upper half circles (one component each), pulled to targets and joined by
+// springs, and a free point q pulled to p_0 and to an anchor.
+struct Chain3 {
+  cmc::Problem problem;
+  std::vector<cmc::Variable<2>> p;
+  cmc::Variable<2> q;
+};
+void Build(Chain3* c, const Vector<2>& start, double radius2 = 1.0) {
+  for (int i = 0; i < kPoints; ++i) {
+    c->p.push_back(c->problem.AddVariable<2>(start));
+    REQUIRE(c->problem.AddEquality(OnCircle{radius2}, c->p.back()).ok());
+    REQUIRE(c->problem.AddInequality(Upper{}, c->p.back()).ok());
+    REQUIRE(c->problem.AddCost(Pull{kTargets[i]}, 1.0, c->p.back()).ok());
+  }
+  for (int i = 0; i + 1 < kPoints; ++i)
+    REQUIRE(c->problem.AddCost(Spring{}, kSpringSigma, c->p[static_cast<std::size_t>(i)],
+                               c->p[static_cast<std::size_t>(i + 1)])
+                .ok());
+  c->q = c->problem.AddVariable<2>(Vector<2>(0.0, 0.0));
+  REQUIRE(c->problem.AddCost(Spring{}, 1.0, c->q, c->p[0]).ok());
+  REQUIRE(c->problem.AddCost(Pull{kAnchor}, 1.0, c->q).ok());
+  std::string why;
+  REQUIRE(c->problem.Finalize(&why));
+}
+
+// The same problem as one dense CMC over x = [p_0, p_1, p_2, q].
+struct DenseCircles {
+  static constexpr int kInputSize = 8, kOutputSize = kPoints;
+  template <class T>
+  bool operator()(const Vector<8, T>& x, Vector<kPoints, T>& h) const {
+    for (int i = 0; i < kPoints; ++i) h[i] = x.template segment<2>(2 * i).squaredNorm() - 1.0;
+    return true;
+  }
+};
+struct DenseUpper {
+  static constexpr int kInputSize = 8, kOutputSize = kPoints;
+  template <class T>
+  bool operator()(const Vector<8, T>& x, Vector<kPoints, T>& g) const {
+    for (int i = 0; i < kPoints; ++i) g[i] = x[2 * i + 1];
+    return true;
+  }
+};
+struct DenseResidual {
+  static constexpr int kInputSize = 8, kOutputSize = 2 * kPoints + 2 * (kPoints - 1) + 4;
+  template <class T>
+  bool operator()(const Vector<8, T>& x, Vector<kOutputSize, T>& r) const {
+    int k = 0;
+    for (int i = 0; i < kPoints; ++i, k += 2)
+      r.template segment<2>(k) = x.template segment<2>(2 * i) - kTargets[i].cast<T>();
+    for (int i = 0; i + 1 < kPoints; ++i, k += 2)
+      r.template segment<2>(k) =
+          (x.template segment<2>(2 * i) - x.template segment<2>(2 * i + 2)) / kSpringSigma;
+    r.template segment<2>(k) = x.template segment<2>(6) - x.template segment<2>(0);
+    r.template segment<2>(k + 2) = x.template segment<2>(6) - kAnchor.cast<T>();
+    return true;
+  }
+};
+
+}  // namespace
+
+TEST_CASE("sparse LM reaches the dense LM's minimizer on the same problem", "[sparse][lm]") {
+  Chain3 c;
+  Build(&c, Vector<2>(0.0, 1.0));
+  Eigen::VectorXd x = c.problem.initial_point();
+  double worst = 0.0;
+  cmc::sparse::LevenbergMarquardt lm;
+  const cmc::Summary s = lm.Solve(c.problem, &x, [&](const cmc::IterationSummary&,
+                                                     const Eigen::VectorXd& xi) {
+    worst = std::max(worst, c.problem.MaxViolation(xi));
+  });
+  INFO(s.FullReport());
+  REQUIRE(s.converged());
+  CHECK(worst <= lm.options.tolerances.feasibility);
+  CHECK(s.tangent_dimension == kPoints + 2);
+
+  const auto dense = cmc::Cmc{cmc::Equalities{DenseCircles{}}, cmc::Inequalities{DenseUpper{}}};
+  Vector<8> xd;
+  for (int i = 0; i < kPoints; ++i) xd.segment<2>(2 * i) = Vector<2>(0.0, 1.0);
+  xd.segment<2>(6).setZero();
+  const cmc::Summary sd =
+      cmc::LevenbergMarquardt<>{}.Solve(dense, cmc::SumOfSquares{DenseResidual{}}, &xd);
+  INFO(sd.FullReport());
+  REQUIRE(sd.converged());
+  // The flat point stacks the variables in id order: p_0, p_1, p_2, q.
+  CHECK((x - Eigen::VectorXd(xd)).norm() < 1e-8);
+  CHECK(std::abs(s.final_cost - sd.final_cost) < 1e-10 * (1.0 + sd.final_cost));
+  // p_1's target lies below the axis and the springs do not lift it: its inequality is active.
+  CHECK(std::abs(x[3]) < 1e-9);
+  CHECK(s.active_set.size() == 1);
+}
+
+TEST_CASE("sparse LM: the closed-form projection onto upper half circles", "[sparse][lm]") {
+  // Pulls only (no springs): each point goes to target / |target|, or to the end of the half
+  // circle on the target's side when the target is below the axis.
+  cmc::Problem problem;
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-2.0, 2.0);
+  std::vector<Vector<2>> targets;
+  for (int i = 0; i < 25; ++i) {
+    targets.emplace_back(u(rng), u(rng));
+    const auto p = problem.AddVariable<2>(Vector<2>(0.0, 1.0));
+    REQUIRE(problem.AddEquality(OnCircle{}, p).ok());
+    REQUIRE(problem.AddInequality(Upper{}, p).ok());
+    REQUIRE(problem.AddCost(Pull{targets.back()}, 0.1, p).ok());
+  }
+  REQUIRE(problem.Finalize());
+  Eigen::VectorXd x = problem.initial_point();
+  const cmc::Summary s = cmc::sparse::LevenbergMarquardt{}.Solve(problem, &x);
+  INFO(s.FullReport());
+  REQUIRE(s.converged());
+  for (int i = 0; i < 25; ++i) {
+    const Vector<2>& t = targets[static_cast<std::size_t>(i)];
+    const Vector<2> expected =
+        t[1] >= 0.0 ? Vector<2>(t / t.norm()) : Vector<2>(t[0] >= 0.0 ? 1.0 : -1.0, 0.0);
+    CHECK((x.segment<2>(2 * i) - expected).norm() < 1e-8);
+  }
+}
+
+TEST_CASE("sparse LM: any number of threads gives bitwise the same solve", "[sparse][lm]") {
+  cmc::Problem problem;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-2.0, 2.0);
+  std::vector<cmc::Variable<2>> p;
+  for (int i = 0; i < 40; ++i) {
+    p.push_back(problem.AddVariable<2>(Vector<2>(u(rng), u(rng))));  // infeasible: projected
+    REQUIRE(problem.AddEquality(OnCircle{}, p.back()).ok());
+    REQUIRE(problem.AddInequality(Upper{}, p.back()).ok());
+    REQUIRE(problem.AddCost(Pull{Vector<2>(u(rng), u(rng))}, 1.0, p.back()).ok());
+    if (i > 0) REQUIRE(problem.AddCost(Spring{}, 0.5, p[p.size() - 2], p.back()).ok());
+  }
+  REQUIRE(problem.Finalize());
+  std::vector<Eigen::VectorXd> xs;
+  std::vector<cmc::Summary> ss;
+  for (int threads : {1, 2, 3}) {
+    Eigen::VectorXd x = problem.initial_point();
+    cmc::sparse::LevenbergMarquardt lm;
+    lm.num_threads = threads;
+    double worst = 0.0;
+    ss.push_back(lm.Solve(problem, &x, [&](const cmc::IterationSummary&,
+                                           const Eigen::VectorXd& xi) {
+      worst = std::max(worst, problem.MaxViolation(xi));
+    }));
+    INFO(ss.back().FullReport());
+    CHECK(ss.back().start_projected);
+    CHECK(ss.back().IsSolutionUsable());
+    CHECK(worst <= lm.options.tolerances.feasibility);
+    xs.push_back(x);
+  }
+  for (std::size_t k = 1; k < xs.size(); ++k) {
+    CHECK(ss[k].iterations == ss[0].iterations);
+    CHECK(ss[k].final_cost == ss[0].final_cost);
+    CHECK((xs[k].array() == xs[0].array()).all());
+  }
+}
+
+TEST_CASE("sparse LM: bad input and empty sets get statuses", "[sparse][lm][hard]") {
+  SECTION("an empty component: the start cannot be made feasible") {
+    Chain3 c;
+    Build(&c, Vector<2>(0.5, 0.5), -1.0);  // |p|^2 = -1
+    Eigen::VectorXd x = c.problem.initial_point();
+    const Eigen::VectorXd x0 = x;
+    const cmc::Summary s = cmc::sparse::LevenbergMarquardt{}.Solve(c.problem, &x);
+    INFO(s.FullReport());
+    CHECK(s.termination == cmc::TerminationType::kInfeasibleStart);
+    CHECK_FALSE(s.IsSolutionUsable());
+    CHECK((x.array() == x0.array()).all());
+  }
+  SECTION("NaN in x0, a wrong-size x, an unfinalized problem") {
+    Chain3 c;
+    Build(&c, Vector<2>(0.0, 1.0));
+    Eigen::VectorXd x = c.problem.initial_point();
+    x[1] = std::nan("");
+    CHECK(cmc::sparse::LevenbergMarquardt{}.Solve(c.problem, &x).termination ==
+          cmc::TerminationType::kInvalidInput);
+    Eigen::VectorXd y(3);
+    CHECK(cmc::sparse::LevenbergMarquardt{}.Solve(c.problem, &y).termination ==
+          cmc::TerminationType::kInvalidInput);
+    cmc::Problem open;
+    const auto v = open.AddVariable<2>(Vector<2>(1.0, 0.0));
+    REQUIRE(open.AddEquality(OnCircle{}, v).ok());
+    Eigen::VectorXd z = open.initial_point();
+    const cmc::Summary s = cmc::sparse::LevenbergMarquardt{}.Solve(open, &z);
+    CHECK(s.termination == cmc::TerminationType::kInvalidInput);
+    CHECK(s.message.find("Finalize") != std::string::npos);
+  }
+}
