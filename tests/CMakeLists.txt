@@ -13,7 +13,6 @@ if(NLopt_FOUND)
 endif()
 list(APPEND cmc_test_sources
   manifold_test.cpp
-  chain_problem_test.cpp
   hard_input_test.cpp
   sparse_component_test.cpp
   sparse_lm_test.cpp
@@ -25,9 +24,14 @@ list(APPEND cmc_test_sources
   functor_test.cpp
   derivative_check_test.cpp
   qp_test.cpp)
-# The Hock-Schittkowski expression layer of the benchmark (bench/hs) is tested here too.
+# The benchmarks' own problem code (bench/chain, bench/hs) is tested here too. The sanitizer
+# build of CI turns it off: it is not library code, and it is the slowest to compile there.
+option(CMC_TEST_BENCH_CODE "Test the benchmarks' problem code (bench/chain, bench/hs)" ON)
+if(CMC_TEST_BENCH_CODE)
+  list(APPEND cmc_test_sources chain_problem_test.cpp)
+endif()
 find_package(nlohmann_json 3 QUIET)
-if(nlohmann_json_FOUND)
+if(nlohmann_json_FOUND AND CMC_TEST_BENCH_CODE)
   list(APPEND cmc_test_sources hs_problem_test.cpp)
 endif()
 add_executable(cmc_tests ${cmc_test_sources})
@@ -41,7 +45,7 @@ target_compile_options(cmc_tests PRIVATE ${cmc_test_optimization})
 if(NLopt_FOUND)
   target_link_libraries(cmc_tests PRIVATE cmc::nlopt)
 endif()
-if(nlohmann_json_FOUND)
+if(nlohmann_json_FOUND AND CMC_TEST_BENCH_CODE)
   target_link_libraries(cmc_tests PRIVATE nlohmann_json::nlohmann_json)
   target_compile_definitions(cmc_tests PRIVATE
     CMC_HS_PROBLEMS_FILE="${PROJECT_SOURCE_DIR}/bench/hs/hs_problems.json")
