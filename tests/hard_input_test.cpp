@@ -5,9 +5,11 @@
 // functors below take their shape from data), so that this file instantiates each driver
 // once or twice.
 #include <cmath>
+#include <cstdint>
 #include <string>
 #include <vector>
 
+#include <Eigen/Dense>
 #include <catch2/catch.hpp>
 
 #include <cmc/cmc.hpp>
@@ -28,17 +30,33 @@ struct Eq {
     kCircle,  // x_0^2 + x_1^2 = 1
     kSphere,  // x_0^2 + x_1^2 + x_2^2 = 1
     kEmpty,   // x_0^2 + 1 = 0: no solution
+    kAffine,  // A x + c = 0 (the members A, c)
   } kind = kNone;
   int n = 2;
   double scale = 1.0;
+  Eigen::MatrixXd A;
+  Vec c;
   int input_size() const { return n; }
-  int output_size() const { return kind == kNone ? 0 : 1; }
+  int output_size() const {
+    return kind == kNone ? 0 : kind == kAffine ? static_cast<int>(A.rows()) : 1;
+  }
   template <class T>
   bool operator()(const VecT<T>& x, VecT<T>& h) const {
     if (kind == kCircle) h[0] = scale * (x[0] * x[0] + x[1] * x[1] - 1.0);
     if (kind == kSphere) h[0] = scale * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2] - 1.0);
     if (kind == kEmpty) h[0] = scale * (x[0] * x[0] + 1.0);
+    if (kind == kAffine) Affine(A, c, x, h);
     return true;
+  }
+  // out = A x + c, in the order a user would write it (x[0] * 0 gives an AD scalar its
+  // derivative size).
+  template <class T>
+  static void Affine(const Eigen::MatrixXd& A, const Vec& c, const VecT<T>& x, VecT<T>& out) {
+    for (int i = 0; i < A.rows(); ++i) {
+      T v = x[0] * 0.0 + c[i];
+      for (int j = 0; j < A.cols(); ++j) v += A(i, j) * x[j];
+      out[i] = v;
+    }
   }
 };
 
@@ -53,11 +71,19 @@ struct Ineq {
     kX2NonNeg,     // x_2 >= 0
     kTriangle,     // x_0 >= 0, x_1 >= 0, x_0 + x_1 <= 1
     kUnwritten,    // writes no output: a user bug
+    kAffine,       // A x + c >= 0 (the members A, c)
   } kind = kBox;
   int n = 2;
   double scale = 1.0;
+  Eigen::MatrixXd A;
+  Vec c;
   int input_size() const { return n; }
-  int output_size() const { return kind == kBox ? 4 : kind == kTriangle ? 3 : 1; }
+  int output_size() const {
+    return kind == kBox        ? 4
+           : kind == kTriangle ? 3
+           : kind == kAffine   ? static_cast<int>(A.rows())
+                               : 1;
+  }
   template <class T>
   bool operator()(const VecT<T>& x, VecT<T>& g) const {
     switch (kind) {
@@ -77,6 +103,7 @@ struct Ineq {
         g[2] = scale * (1.0 - x[0] - x[1]);
         break;
       case kUnwritten: break;
+      case kAffine: Eq::Affine(A, c, x, g); break;
     }
     return true;
   }
@@ -93,6 +120,22 @@ Manifold Make(Eq::Kind e, Ineq::Kind i, int n = 2, double scale = 1.0) {
   in.kind = i;
   in.n = n;
   in.scale = scale;
+  return Manifold{cmc::Equalities{eq}, cmc::Inequalities{in}};
+}
+
+// The polyhedron {A_h x + c_h = 0, A_g x + c_g >= 0}.
+Manifold MakeAffine(const Eigen::MatrixXd& A_h, const Vec& c_h, const Eigen::MatrixXd& A_g,
+                    const Vec& c_g) {
+  Eq eq;
+  eq.kind = Eq::kAffine;
+  eq.n = static_cast<int>(A_h.cols());
+  eq.A = A_h;
+  eq.c = c_h;
+  Ineq in;
+  in.kind = Ineq::kAffine;
+  in.n = eq.n;
+  in.A = A_g;
+  in.c = c_g;
   return Manifold{cmc::Equalities{eq}, cmc::Inequalities{in}};
 }
 
@@ -537,6 +580,126 @@ TEST_CASE("the feasible start survives symmetric and far starts; an empty set sa
         REQUIRE(r.ok());
         CHECK(m.MaxViolation(y) <= 1e-10);
         CHECK((y - nearest[k]).norm() <= 1e-6);
+      }
+    }
+  }
+}
+
+// The test's own evaluation of a polyhedron's violation, in long double and independent of the
+// functors: max(|A_h y + c_h|, max(-(A_g y + c_g), 0)).
+double AffineViolation(const Eigen::MatrixXd& A_h, const Vec& c_h, const Eigen::MatrixXd& A_g,
+                       const Vec& c_g, const Vec& y) {
+  const auto row = [&](const Eigen::MatrixXd& A, const Vec& c, int i) {
+    long double v = c[i];
+    for (int j = 0; j < A.cols(); ++j) v += static_cast<long double>(A(i, j)) * y[j];
+    return static_cast<double>(v);
+  };
+  double worst = 0.0;
+  for (int i = 0; i < A_h.rows(); ++i) worst = std::max(worst, std::abs(row(A_h, c_h, i)));
+  for (int i = 0; i < A_g.rows(); ++i) worst = std::max(worst, -row(A_g, c_g, i));
+  return worst;
+}
+
+TEST_CASE("far starts onto polyhedra with equalities project to the nearest point",
+          "[hard][start][far]") {
+  const cmc::NewtonProjection newton;
+  SECTION("a half-plane of a plane, written with a row at a small angle to the plane") {
+    // {x_2 = 0, a (1 - x_0) - x_2 >= 0}: on the plane the row is x_0 <= 1, and its gradient is
+    // a away from the plane's normal, below Tolerances::degenerate. The projection of z is
+    // (min(z_0, 1), z_1, 0). (The step QP once left the row out as tangent to the plane, ran
+    // past it, came back the next step, and did so to the iteration cap.)
+    for (double a : {3e-6, 1e-8, 1e-10}) {
+      Eigen::MatrixXd A_h = Eigen::MatrixXd::Zero(1, 3), A_g = Eigen::MatrixXd::Zero(1, 3);
+      A_h(0, 2) = 1.0;
+      A_g(0, 0) = -a;
+      A_g(0, 2) = -1.0;
+      const Vec c_h = V({0.0}), c_g = V({a});
+      const Manifold m = MakeAffine(A_h, c_h, A_g, c_g);
+      for (double t : {1e1, 1e4, 1e8, 1e12}) {
+        for (const Vec& z : {V({t, 0.0, 0.0}), V({t, 0.5 * t, 0.0}), V({t, -t, 0.3 * t})}) {
+          Vec y;
+          const cmc::RetractionResult r = m.Project(newton, z, &y);
+          INFO("a " << a << " z " << z.transpose() << ": " << cmc::ToString(r.status) << " y "
+                    << y.transpose());
+          REQUIRE(r.ok());
+          CHECK(AffineViolation(A_h, c_h, A_g, c_g, y) <= 1e-10);
+          CHECK((y - V({1.0, z[1], 0.0})).norm() <= 1e-12 * (1.0 + z.norm()));
+        }
+      }
+    }
+  }
+  SECTION("bounded polytopes with equalities and rows at a small angle to them") {
+    // In n = 3..7: random equalities through an interior point x_f, the box |x_i| <= B, random
+    // half-spaces containing x_f, and a row at angle 1e-6 .. 1e-9 to an equality whose boundary
+    // cuts the box. The nearest point comes from the QP in the null space of the equalities
+    // (cmc::SolveConvexQp); both carry the round-off of z - y, eps |z| times the conditioning.
+    std::uint64_t state = 0x9e3779b97f4a7c15ULL;
+    const auto uniform = [&]() {  // splitmix64: the same numbers on every platform
+      std::uint64_t x = (state += 0x9e3779b97f4a7c15ULL);
+      x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
+      x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
+      return static_cast<double>((x ^ (x >> 31)) >> 11) * 0x1.0p-53;  // [0, 1)
+    };
+    const auto symmetric = [&]() { return 2.0 * uniform() - 1.0; };
+    for (int instance = 0; instance < 24; ++instance) {
+      const int n = 3 + instance % 5;
+      const int ne = 1 + instance % (n - 2);
+      const double B = std::pow(10.0, 3.0 * uniform());
+      Vec x_f(n);
+      for (int j = 0; j < n; ++j) x_f[j] = 0.5 * B * symmetric();
+      Eigen::MatrixXd A_h(ne, n);
+      for (int i = 0; i < ne; ++i)
+        for (int j = 0; j < n; ++j) A_h(i, j) = symmetric();
+      const Vec c_h = -A_h * x_f;
+      const int nr = 1 + instance % 3;
+      Eigen::MatrixXd A_g = Eigen::MatrixXd::Zero(2 * n + nr + 1, n);
+      Vec c_g(A_g.rows());
+      for (int j = 0; j < n; ++j) {
+        A_g(2 * j, j) = -1.0;
+        A_g(2 * j + 1, j) = 1.0;
+        c_g[2 * j] = c_g[2 * j + 1] = B;
+      }
+      for (int i = 2 * n; i < 2 * n + nr; ++i) {
+        for (int j = 0; j < n; ++j) A_g(i, j) = symmetric();
+        c_g[i] = -A_g.row(i).dot(x_f) + 0.1 * B * uniform();
+      }
+      // The row at a small angle: grad h_0 + angle u, u a unit vector; on {h = 0} it is
+      // angle (u.x + s) >= 0 with its boundary 0.1 B .. 0.5 B from x_f.
+      const double angle = std::pow(10.0, -6.0 - 3.0 * uniform());
+      Vec u(n);
+      for (int j = 0; j < n; ++j) u[j] = symmetric();
+      u /= u.norm();
+      const int last = 2 * n + nr;
+      A_g.row(last) = A_h.row(0) + angle * u.transpose();
+      c_g[last] = -A_g.row(last).dot(x_f) + angle * B * (0.1 + 0.4 * uniform());
+      const Manifold m = MakeAffine(A_h, c_h, A_g, c_g);
+      REQUIRE(AffineViolation(A_h, c_h, A_g, c_g, x_f) <= 1e-10);
+      // y = x_f + N w with N an orthonormal basis of the null space of A_h.
+      const Eigen::HouseholderQR<Eigen::MatrixXd> qr(A_h.transpose());
+      const Eigen::MatrixXd Q = qr.householderQ() * Eigen::MatrixXd::Identity(n, n);
+      const Eigen::MatrixXd N = Q.rightCols(n - ne);
+      const Eigen::MatrixXd G = A_g * N;
+      const Vec b = -(A_g * x_f + c_g);
+      for (double t : {1e4, 1e6, 1e8, 1e10, 1e12}) {
+        Vec dir(n);
+        for (int j = 0; j < n; ++j) dir[j] = symmetric();
+        const Vec z = x_f + (t / dir.norm()) * dir;
+        Vec w;
+        cmc::FlagList<cmc::Dynamic> working(G.rows());
+        working.setConstant(false);
+        const cmc::QpInfo qp = cmc::SolveConvexQp(Eigen::MatrixXd::Identity(n - ne, n - ne),
+                                                  Vec(-N.transpose() * (z - x_f)), G, b, &w,
+                                                  &working);
+        REQUIRE(qp.status == cmc::QpStatus::kSolved);
+        const Vec nearest = x_f + N * w;
+        Vec y;
+        const cmc::RetractionResult r = m.Project(newton, z, &y);
+        INFO("instance " << instance << " (n " << n << ", " << ne << " equalities, angle "
+                         << angle << ") t " << t << ": " << cmc::ToString(r.status) << " after "
+                         << r.iterations << " iterations");
+        REQUIRE(r.ok());
+        CHECK(AffineViolation(A_h, c_h, A_g, c_g, y) <= 1e-10);
+        CHECK((y - nearest).norm() <= 1e-10 * (1.0 + z.norm()));
       }
     }
   }

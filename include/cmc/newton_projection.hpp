@@ -297,6 +297,11 @@ class NewtonProjection {
     IndexList<NG> none(0);
     FlagList<NG> working(ng);
     working.setConstant(false);
+    // Rows left out of this iteration's step as tangent to {h = 0} (left_out), and rows that a
+    // step proved to be obstacles along the set (kept_in: never left out again in this solve).
+    FlagList<NG> left_out(ng);
+    FlagList<NG> kept_in(ng);
+    kept_in.setConstant(false);
     typename Qr::Coeffs nu;
     BoundedVector<NG> lambda = BoundedVector<NG>::Zero(ng);
     bool have_multipliers = false;
@@ -318,7 +323,12 @@ class NewtonProjection {
         theta_entry = internal::ViolationTheta(s.h, s.g);
       }
       slow = 0;
-      switch (RestorationIteration(cmc, descent, &perturbations, &lm, &s)) {
+      const Restoration rs = RestorationIteration(cmc, descent, &perturbations, &lm, &s);
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "restore -> %d viol %g |y| %g lm %g\n", int(rs),
+                   M::Violation(s.h, s.g), s.y.norm(), lm);
+#endif
+      switch (rs) {
         case Restoration::kMoved:
           have_multipliers = false;
           working.setConstant(false);
@@ -389,6 +399,7 @@ class NewtonProjection {
       bool solved = false;  // d is the step QP's certified solution
       bool qp_failed = false;
       lambda.setZero(ng);
+      left_out.setConstant(false);
       if (nt == 0) {
         // No freedom left by the equalities (a run-time size with nh = N): d_p is the step if
         // it meets the linearized inequalities.
@@ -428,11 +439,13 @@ class NewtonProjection {
           // its null-space row is noise that would block one direction along the set where
           // the set goes on. It is left out of this step; the merit function, the
           // second-order correction and the next linearization see the true constraint.
+          // (A hyperplane at a small angle to a flat set is no such row: see kept_in below.)
           for (int i = 0; i < ng; ++i) {
-            if (b[i] <= tol.feasibility &&
+            if (b[i] <= tol.feasibility && !kept_in[i] &&
                 G.row(i).norm() < tol.degenerate * s.J_g_x.row(i).norm()) {
               G.row(i).setZero();
               b[i] = std::min(b[i], 0.0);
+              left_out[i] = true;
             }
           }
           Vector<M::kTangentSize> w;
@@ -509,6 +522,18 @@ class NewtonProjection {
       typename M::InequalityValues gt;
       Point trial = s.y + d;
       double dphi = merit_change(trial, &ht, &gt);
+      if constexpr (NG != 0) {
+        // A row left out as tangent that the step crosses by far more than the step leaves
+        // {h = 0} was not tangent along d: where the boundary touches the set, a step along
+        // the set crosses it by at most about as much as the step's own departure from
+        // {h = 0} (curvature times |d|^2 / 2, as distances). A hyperplane at a small angle to
+        // a flat set is crossed at first order instead. Left out, such a row lets the step run
+        // past it, the next step (which keeps it: it is violated) comes back, and the merit,
+        // whose rho follows the multipliers, accepts both: a two-cycle to the iteration cap.
+        // It is kept in the step QP for the rest of the solve, and this iteration is redone.
+        if (std::isfinite(dphi) && KeepCrossedRows(s, ht, gt, left_out, tol, &kept_in))
+          continue;
+      }
       bool accepted = dphi <= armijo ||
                       (feasible && M::Violation(ht, gt) <= tol.feasibility && dphi <= 0.0);
       if (!accepted && std::isfinite(dphi)) {
@@ -564,7 +589,7 @@ class NewtonProjection {
         }
       }
 #ifdef CMC_PW_TRACE
-      std::fprintf(stderr, "it %d sqp alpha %g viol %g -> %g |d| %g rho %g dphi %g slope %g solved %d\n", it, alpha, viol, M::Violation(ht, gt), dnorm, rho, dphi, slope, int(solved));
+      std::fprintf(stderr, "it %d sqp alpha %g viol %g -> %g |d| %g |y| %g rho %g dphi %g slope %g solved %d\n", it, alpha, viol, M::Violation(ht, gt), dnorm, trial.norm(), rho, dphi, slope, int(solved));
 #endif
       s.y = trial;
       if (cmc.EvaluateJacobians(s.y, &s.h, &s.g, &s.J_h_x, &s.J_g_x) != EvalStatus::kOk) {
@@ -576,6 +601,42 @@ class NewtonProjection {
     if (result.violation <= tol.feasibility) return inexact();
     result.status = RetractionStatus::kNotConverged;
     return result;
+  }
+
+  // A left-out row is crossed at first order when its violation at the trial point, as a
+  // distance (-g_i / |grad g_i|), exceeds kFirstOrderCrossing times the largest departure from
+  // the equalities (|h_j| / |grad h_j|). For a boundary that touches the set the ratio is at
+  // most ~1 to second order; a flat set leaves only round-off in h.
+  static constexpr double kFirstOrderCrossing = 16.0;
+
+  // Marks in *kept_in the rows in `left_out` that the trial point (ht, gt) crosses at first
+  // order (above), violating them by more than the feasibility tolerance; true when it marked
+  // any.
+  template <class M>
+  static bool KeepCrossedRows(const State<M>& s, const typename M::EqualityValues& ht,
+                              const typename M::InequalityValues& gt,
+                              const FlagList<M::kNumInequalities>& left_out,
+                              const Tolerances& tol, FlagList<M::kNumInequalities>* kept_in) {
+    double departure = 0.0;  // max_j |h_j| / |grad h_j| at the trial point
+    if constexpr (M::kNumEqualities != 0) {
+      for (int j = 0; j < ht.size(); ++j) {
+        const double norm = s.J_h_x.row(j).norm();
+        if (!(norm > 0.0)) {
+          if (ht[j] != 0.0) return false;  // no distance to compare with
+          continue;
+        }
+        departure = std::max(departure, std::abs(ht[j]) / norm);
+      }
+    }
+    bool any = false;
+    for (int i = 0; i < gt.size(); ++i) {
+      if (!left_out[i] || !(gt[i] < -tol.feasibility)) continue;
+      if (-gt[i] > kFirstOrderCrossing * departure * s.J_g_x.row(i).norm()) {
+        (*kept_in)[i] = true;
+        any = true;
+      }
+    }
+    return any;
   }
 
   static constexpr double kCurvatureRefresh = 1e-2;
