@@ -16,7 +16,8 @@
 //   cmc::RetractionResult r = half_sphere.Retract(slsqp, frame, v, &y);   // y = R_x(v)
 //   r = half_sphere.Project(slsqp, x0, &y);            // y = nearest feasible point to x0
 //   if (!r.ok()) { /* y untouched; ToString(r.status) says why */ }
-//   // r.iterations: NLopt objective evaluations plus polishing steps, over all SLSQP runs.
+//   // r.iterations: NLopt objective evaluations and restoration steps (which share
+//   // max_evaluations), plus polishing steps, over all SLSQP runs.
 //
 // NLopt 2.7 pitfalls this header handles (each is a way to get a wrong "success" otherwise):
 //  - SLSQP can report success (XTOL/FTOL reached, even plain SUCCESS) at an infeasible point
@@ -98,7 +99,9 @@ class SlsqpProjection {
  public:
   struct Options {
     Tolerances tolerances;        // feasibility is the certificate; active/rank for polishing
-    int max_evaluations = 200;    // NLopt maxeval per projection (values below 1 count as 1)
+    // NLopt evaluations per projection, shared with the Gauss-Newton restoration steps
+    // between runs (values below 1 count as 1).
+    int max_evaluations = 200;
     // NLopt's step test |dy_i| < xtol_rel |y_i| (checked only at points NLopt deems feasible).
     // SLSQP itself cannot place y better than ~1e-7 (see Polish), so a tighter value only buys
     // evaluations (measured on the test CMCs: 1e-13 costs ~35% more than 1e-8 for the same
@@ -397,10 +400,11 @@ class SlsqpProjection {
     bool have_feasible = false;
     double feasible_violation = 0.0;
     int polishing = 0;  // polishing steps, over all runs
+    int restoration = 0;  // restoration steps, over all runs (they count against `budget`)
     int perturbations = 0;
     RetractionStatus failure = RetractionStatus::kNotConverged;
     for (int run = 0; run <= options_.max_restarts; ++run) {
-      const int left = budget - problem.evaluations;
+      const int left = budget - problem.evaluations - restoration;
       if (left <= 0) break;
       problem.cache = start;
       problem.inverse_scale = 1.0 / DistanceScale<M>(z, start);
@@ -408,7 +412,7 @@ class SlsqpProjection {
       problem.have_jacobians = true;
       std::vector<double> y(start.x.data(), start.x.data() + n);
       const RetractionStatus ran = RunSlsqp(&problem, left, &y);
-      result.iterations = problem.evaluations + polishing;
+      result.iterations = problem.evaluations + restoration + polishing;
 #ifdef CMC_PW_TRACE
       std::fprintf(stderr, "run %d: status %s\n", run, ToString(ran));
 #endif
@@ -437,7 +441,7 @@ class SlsqpProjection {
         failure = RetractionStatus::kEvaluationFailed;
         break;
       }
-      result.iterations = problem.evaluations + polishing;
+      result.iterations = problem.evaluations + restoration + polishing;
 #ifdef CMC_PW_TRACE
       std::fprintf(stderr, "run %d: start viol %g -> %g certified %d evals %d |y| %g\n", run, M::Violation(start.h, start.g), viol, int(certified), problem.evaluations, s.x.norm());
 #endif
@@ -471,8 +475,12 @@ class SlsqpProjection {
       const internal::ViolatedRows<M> v(s.h, s.g, s.J_h_x, s.J_g_x, n);
       const internal::ViolatedRows<M> v0(start.h, start.g, start.J_h_x, start.J_g_x, n);
       // Stationary violation above the tolerance: a local minimum (the set looks empty) or a
-      // saddle (a symmetric start). Step off along the null space of J_V and run again.
-      if (v.Stationary(s.x.norm(), kStationary) || !(v.theta() < v0.theta())) {
+      // saddle (a symmetric start). Step off along the null space of J_V and run again. A run
+      // that did not even halve theta counts as no progress: from ~1e9 away SLSQP can stop
+      // (XTOL_REACHED after three evaluations) a few ulps from its start, and run after run
+      // from there would use up the restarts without Restore ever being tried.
+      if (v.Stationary(s.x.norm(), kStationary) ||
+          !(v.theta() < kRunProgress * v0.theta())) {
         const bool stationary = v.Stationary(s.x.norm(), kStationary);
         failure = stationary ? RetractionStatus::kInfeasible : RetractionStatus::kNotConverged;
         const internal::ViolationNullSpace<M> null(v);
@@ -498,8 +506,10 @@ class SlsqpProjection {
         // No progress where theta is not stationary (from far away SLSQP's line search gives
         // up at once, or it returns its start): Gauss-Newton steps towards the constraints,
         // then SLSQP again from there.
-        if (Restore(cmc, &s, &polishing)) {
-          result.iterations = problem.evaluations + polishing;
+        const int steps =
+            std::min(kMaxRestorationSteps, budget - problem.evaluations - restoration);
+        if (steps > 0 && Restore(cmc, steps, &s, &restoration)) {
+          result.iterations = problem.evaluations + restoration + polishing;
           start = s;
           continue;
         }
@@ -562,13 +572,13 @@ class SlsqpProjection {
   }
 
   // Gauss-Newton steps on the violation theta (internal::ViolatedRows), with backtracking,
-  // until y is feasible, a step fails, or kMaxRestorationSteps; each step counts as an
-  // iteration. True when theta decreased.
+  // until y is feasible, a step fails, or max_steps; each step counts in *iterations. True
+  // when theta decreased.
   template <class M>
-  bool Restore(const M& cmc, Values<M>* s, int* iterations) const {
+  bool Restore(const M& cmc, int max_steps, Values<M>* s, int* iterations) const {
     const int n = static_cast<int>(s->x.size());
     const double theta_start = internal::ViolationTheta(s->h, s->g);
-    for (int k = 0; k < kMaxRestorationSteps; ++k) {
+    for (int k = 0; k < max_steps; ++k) {
       if (M::Violation(s->h, s->g) <= options_.tolerances.feasibility) break;
       const internal::ViolatedRows<M> v(s->h, s->g, s->J_h_x, s->J_g_x, n);
       const typename M::Point step = v.LevenbergMarquardtStep(1e-10);
@@ -579,6 +589,10 @@ class SlsqpProjection {
       // decrease per step is tiny next to theta, and the restoration must still reach it so
       // that the perturbation off it can run.
       const double predicted = theta0 - 0.5 * (v.c + v.J.lazyProduct(step)).squaredNorm();
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "  restore k %d rows %d theta %g predicted %g |step| %g\n", k,
+                   v.rows(), theta0, predicted, step.norm());
+#endif
       if (!(predicted > 0.0)) break;
       Values<M> t;
       bool accepted = false;
@@ -589,6 +603,9 @@ class SlsqpProjection {
         const double theta = internal::ViolationTheta(t.h, t.g);
         accepted = theta < theta0 && theta0 - theta >= 1e-4 * alpha * predicted;
       }
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "  restore k %d accepted %d alpha %g\n", k, int(accepted), alpha);
+#endif
       if (!accepted) break;
       ++*iterations;
       if (cmc.EvaluateJacobians(t.x, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) break;
@@ -597,6 +614,8 @@ class SlsqpProjection {
     return internal::ViolationTheta(s->h, s->g) < theta_start;
   }
   static constexpr int kMaxRestorationSteps = 100;
+  // A run that leaves more than this fraction of theta made no progress (see Solve).
+  static constexpr double kRunProgress = 0.5;
 
   // theta is stationary (internal::ViolatedRows) below this; perturbations move by this times
   // (1 + |y|). SLSQP does not converge to a stationary violation as tightly as the Newton
