@@ -448,9 +448,14 @@ class SlsqpProjection {
       if (viol <= tol.feasibility && have_jacobians && !Resolvable(s, tol.feasibility)) {
         // SLSQP ran off to where a row at its boundary cannot be evaluated to the tolerance
         // (two parallel planes 0.01 apart both round to 0 at |y| ~ 1e14): that is no feasible
-        // point, whatever the values say.
+        // point, whatever the values say. Unless polishing certified it as the projection, it
+        // is still a start for the next run: from 1e8 away SLSQP can stop at such a point 4e5
+        // from a projection that is O(1), and the next run goes on towards it. (A feasible
+        // point of an earlier run, if any, is still returned as kInexact.)
         failure = RetractionStatus::kNotConverged;
-        break;  // (a feasible point of an earlier run, if any, is still returned as kInexact)
+        if (certified) break;
+        start = s;
+        continue;
       }
       if (viol <= tol.feasibility) {
         if (certified) {
