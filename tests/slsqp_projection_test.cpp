@@ -346,3 +346,51 @@ TEST_CASE("slsqp: projecting the sphere's centre", "[slsqp][bad-input]") {
     CHECK(y == Vector<3>::Constant(5.0));
   }
 }
+
+namespace {
+// The hexagon {x_0 + x_1 + x_2 = 1, |x_i| <= 1}.
+struct HexagonPlane {
+  static constexpr int kInputSize = 3, kOutputSize = 1;
+  template <class T>
+  bool operator()(const Vector<3, T>& x, Vector<1, T>& h) const {
+    h[0] = x[0] + x[1] + x[2] - 1.0;
+    return true;
+  }
+};
+struct HexagonBox {
+  static constexpr int kInputSize = 3, kOutputSize = 6;
+  template <class T>
+  bool operator()(const Vector<3, T>& x, Vector<6, T>& g) const {
+    for (int i = 0; i < 3; ++i) {
+      g[2 * i] = 1.0 - x[i];
+      g[2 * i + 1] = 1.0 + x[i];
+    }
+    return true;
+  }
+};
+}  // namespace
+
+TEST_CASE("slsqp: a polygon with an equality from 1e3 .. 1e12 away", "[slsqp][start][far]") {
+  // From ~1e8 .. 1e10 away SLSQP stopped (XTOL_REACHED) a few ulps from its start, or at a
+  // feasible point far from the polygon that it could not leave; every restart did the same,
+  // and the projection ended kNotConverged. The Newton policy is the reference (the two agree
+  // to 3e-16 |z|, measured over these starts).
+  const cmc::Cmc m{cmc::Equalities{HexagonPlane{}}, cmc::Inequalities{HexagonBox{}}};
+  const cmc::SlsqpProjection slsqp;
+  for (int k = 0; k <= 36; ++k) {
+    const double t = std::pow(10.0, 3.0 + 0.25 * k);
+    for (const Vector<3>& dir : {Vector<3>(1, 0.3, -0.2), Vector<3>(-1, 2, 0.5),
+                                 Vector<3>(0.2, 0.1, -3), Vector<3>(1, 1, 1),
+                                 Vector<3>(-1, -1, 0.5)}) {
+      const Vector<3> z = t * dir.normalized();
+      Vector<3> yn = Vector<3>::Zero(), ys = Vector<3>::Zero();
+      REQUIRE(m.Project(cmc::NewtonProjection{}, z, &yn).exact());
+      const cmc::RetractionResult r = m.Project(slsqp, z, &ys);
+      INFO("z = " << z.transpose() << ": " << cmc::ToString(r.status) << " after "
+                  << r.iterations << " evaluations, y = " << ys.transpose());
+      REQUIRE(r.ok());
+      CHECK(m.MaxViolation(ys) <= cmc::Tolerances{}.feasibility);
+      CHECK((ys - yn).norm() <= 1e-12 * (1.0 + z.norm()));
+    }
+  }
+}

@@ -771,7 +771,18 @@ class SlsqpProjection {
       t.x = s->x + d;
       ++*iterations;
       if (cmc.EvaluateJacobians(t.x, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) break;
-      const double tv = M::Violation(t.h, t.g);
+      double tv = M::Violation(t.h, t.g);
+      if (!(tv <= std::max(*viol, target))) {
+        // d = d_p + (r - A c) subtracts terms of size |z - y|, so from 1e9 away the step lands
+        // ~eps |z - y| off the rows it keeps (1e-7) even where they can be evaluated to 1e-15:
+        // one min-norm Newton step back onto them at t, with t's own values, before t is
+        // judged (the Newton policy's second-order correction; part of this polishing step).
+        Values<M> u;
+        if (CorrectOntoRows(cmc, in_rows, t, &u)) {
+          t = u;
+          tv = M::Violation(t.h, t.g);
+        }
+      }
       bool others_ok = true;
       for (int i = 0; i < ng; ++i) others_ok = others_ok && (in_rows[i] || t.g[i] >= -target);
 #ifdef CMC_PW_TRACE
@@ -785,6 +796,32 @@ class SlsqpProjection {
     *s = best;
     *viol = best_viol;
     return best_certified;
+  }
+
+  // *u = t moved by the min-norm Newton step onto the equalities and the inequalities in
+  // `rows` (their values and Jacobians at t), with u's values and Jacobians; false when that
+  // step cannot be taken (dependent rows, a functor failure, a non-finite step).
+  template <class M>
+  bool CorrectOntoRows(const M& cmc, const FlagList<M::kNumInequalities>& rows,
+                       const Values<M>& t, Values<M>* u) const {
+    using Qr = internal::ConstraintQrFor<M>;
+    const int nh = static_cast<int>(t.h.size());
+    const int ng = static_cast<int>(t.g.size());
+    int nr = 0;
+    for (int i = 0; i < ng; ++i) nr += rows[i] ? 1 : 0;
+    IndexList<M::kNumInequalities> index(nr);
+    for (int i = 0, j = 0; i < ng; ++i)
+      if (rows[i]) index[j++] = i;
+    if (nh + nr == 0) return false;
+    Qr qr;
+    qr.Compute(internal::StackGradients<M>(t.J_h_x, t.J_g_x, index), options_.tolerances.rank);
+    if (!qr.full_rank()) return false;
+    typename Qr::Coeffs rhs(nh + nr);
+    rhs.head(nh) = -t.h;
+    for (int j = 0; j < nr; ++j) rhs[nh + j] = -t.g[index[j]];
+    u->x = t.x + qr.MinNormSolve(rhs);
+    return u->x.allFinite() &&
+           cmc.EvaluateJacobians(u->x, &u->h, &u->g, &u->J_h_x, &u->J_g_x) == EvalStatus::kOk;
   }
 
   Options options_;
