@@ -432,7 +432,26 @@ class SlsqpProjection {
           cmc.EvaluateJacobians(s.x, &s.h, &s.g, &s.J_h_x, &s.J_g_x) == EvalStatus::kOk;
       if (have_jacobians) {
         viol = M::Violation(s.h, s.g);
-        certified = Polish(cmc, z, &s, &viol, &polishing);
+        const int before = polishing;
+        certified =
+            Polish(cmc, z, options_.polish_steps, /*inside=*/false, &s, &viol, &polishing);
+        if (viol <= tol.feasibility && !Resolvable(s, tol.feasibility) &&
+            EqualitiesResolvable(s, tol.feasibility)) {
+          // Only inequalities on their boundary are at fault (far from the origin a polished
+          // point lands on g_i = 0 exactly, below their round-off): polish again with them
+          // aimed a little inside, within what is left of this run's polishing steps (one at
+          // least; the caps allow polish_steps + 1 per run).
+          Values<M> u = s;
+          double u_viol = viol;
+          const bool u_certified =
+              Polish(cmc, z, options_.polish_steps - (polishing - before) + 1,
+                     /*inside=*/true, &u, &u_viol, &polishing);
+          if (u_viol <= tol.feasibility && Resolvable(u, tol.feasibility)) {
+            s = u;
+            viol = u_viol;
+            certified = u_certified;
+          }
+        }
       } else if (cmc.Evaluate(s.x, &s.h, &s.g) == EvalStatus::kOk) {
         // Values but no finite Jacobian at SLSQP's point (its line search only needed values):
         // judged without polishing, and never certified (no KKT test without gradients).
@@ -538,18 +557,47 @@ class SlsqpProjection {
   // estimates the rounding of sum_j a_ij y_j, so there a value within the tolerance is luck.
   template <class M>
   static bool Resolvable(const Values<M>& s, double feasibility) {
-    const double unit = 16.0 * std::numeric_limits<double>::epsilon() * (1.0 + s.x.norm());
-    if constexpr (M::kNumEqualities != 0) {
-      for (int i = 0; i < s.h.size(); ++i)
-        if (unit * s.J_h_x.row(i).norm() > feasibility) return false;
-    }
+    if (!EqualitiesResolvable(s, feasibility)) return false;
     if constexpr (M::kNumInequalities != 0) {
+      const double unit = RoundoffUnit(s.x);
       for (int i = 0; i < s.g.size(); ++i) {
         const double bound = unit * s.J_g_x.row(i).norm();
         if (bound > feasibility && s.g[i] <= bound) return false;
       }
     }
     return true;
+  }
+
+  // The equality part of Resolvable.
+  template <class M>
+  static bool EqualitiesResolvable(const Values<M>& s, double feasibility) {
+    if constexpr (M::kNumEqualities != 0) {
+      const double unit = RoundoffUnit(s.x);
+      for (int i = 0; i < s.h.size(); ++i)
+        if (unit * s.J_h_x.row(i).norm() > feasibility) return false;
+    }
+    (void)s, (void)feasibility;
+    return true;
+  }
+
+  // Resolvable's round-off of a row per unit of its gradient's norm at y.
+  template <class Point>
+  static double RoundoffUnit(const Point& y) {
+    return 16.0 * std::numeric_limits<double>::epsilon() * (1.0 + y.norm());
+  }
+
+  // The value a second polishing aims an inequality at when the first one ended on its boundary
+  // where Resolvable refuses it: twice its round-off bound inside where that bound exceeds the
+  // feasibility tolerance, else 0 (an inequality-only polygon whose nearest point is 3e7 from
+  // the origin; the Newton policy's restoration aims inside the same way).
+  template <class M>
+  static double InsideTarget(const Values<M>& s, int i, double feasibility) {
+    if constexpr (M::kNumInequalities != 0) {
+      const double bound = RoundoffUnit(s.x) * s.J_g_x.row(i).norm();
+      return bound > feasibility ? 2.0 * bound : 0.0;
+    }
+    (void)s, (void)i, (void)feasibility;
+    return 0.0;
   }
 
   // The objective's scale for a run from `start`: the distance to z, or to the constraints to
@@ -635,9 +683,10 @@ class SlsqpProjection {
   // tolerance, or further when it gave up). Each step here is the linearized projection
   // restricted to the constraints SLSQP left active (the equalities and the inequalities within
   // Tolerances::active of their boundary, which includes the violated ones):
-  //   d = argmin |y + d - z|^2  s.t.  c_A + J_A d = 0,
-  // i.e. a min-norm Newton step onto the constraints plus the projection of the residual onto
-  // their tangent space. It uses gradients, not objective differences, so it reaches round-off;
+  //   d = argmin |y + d - z|^2  s.t.  c_A + J_A d = 0
+  // (with `inside`, an inequality is aimed a little inside where it cannot be evaluated to the
+  // tolerance, InsideTarget), i.e. a min-norm Newton step onto the constraints plus the
+  // projection of the residual onto their tangent space. At most max_steps steps. It uses gradients, not objective differences, so it reaches round-off;
   // it is Gauss-Newton (no constraint curvature), linear with rate ~ curvature * |y - z|. SLSQP
   // keeps the work it is good at: finding the active set from any start. An inequality in A
   // that is satisfied but whose multiplier has the wrong sign (the projection would leave it)
@@ -650,8 +699,8 @@ class SlsqpProjection {
   // Returns true when the step computed at the returned point certifies it: right signs and at
   // most optimality_tolerance (1 + |y| + |z - y|).
   template <class M>
-  bool Polish(const M& cmc, const typename M::Point& z, Values<M>* s, double* viol,
-              int* iterations) const {
+  bool Polish(const M& cmc, const typename M::Point& z, int max_steps, bool inside,
+              Values<M>* s, double* viol, int* iterations) const {
     using Point = typename M::Point;
     using Qr = internal::ConstraintQrFor<M>;
     constexpr int NG = M::kNumInequalities;
@@ -665,7 +714,7 @@ class SlsqpProjection {
     double best_viol = *viol;
     bool best_certified = false;
     double previous_step = std::numeric_limits<double>::infinity();
-    for (int k = 0; k <= options_.polish_steps; ++k) {
+    for (int k = 0; k <= max_steps; ++k) {
       // Constraints SLSQP left active (and the violated ones), in index order.
       FlagList<NG> in_rows(ng);
       for (int i = 0; i < ng; ++i) {
@@ -696,7 +745,9 @@ class SlsqpProjection {
         if (!qr.full_rank()) break;
         typename Qr::Coeffs rhs(nh + nr);
         rhs.head(nh) = -s->h;
-        for (int j = 0; j < nr; ++j) rhs[nh + j] = -s->g[rows[j]];
+        for (int j = 0; j < nr; ++j)
+          rhs[nh + j] = (inside ? InsideTarget(*s, rows[j], tol.feasibility) : 0.0) -
+                        s->g[rows[j]];
         const Point d_p = qr.MinNormSolve(rhs);
         const Point r = z - s->x - d_p;
         // z - (y + d) = A c: c are the multipliers of the step (c = -lambda for inequalities).
@@ -765,7 +816,7 @@ class SlsqpProjection {
                        step <= options_.optimality_tolerance *
                                    (1.0 + s->x.norm() + (z - s->x).norm());
       previous_step = step;
-      if (k == options_.polish_steps) break;
+      if (k == max_steps) break;
       if (best_certified && step <= 1e-15 * (1.0 + s->x.norm())) break;  // at round-off
       Values<M> t;
       t.x = s->x + d;
@@ -778,7 +829,7 @@ class SlsqpProjection {
         // one min-norm Newton step back onto them at t, with t's own values, before t is
         // judged (the Newton policy's second-order correction; part of this polishing step).
         Values<M> u;
-        if (CorrectOntoRows(cmc, in_rows, t, &u)) {
+        if (CorrectOntoRows(cmc, in_rows, inside, t, &u)) {
           t = u;
           tv = M::Violation(t.h, t.g);
         }
@@ -799,10 +850,11 @@ class SlsqpProjection {
   }
 
   // *u = t moved by the min-norm Newton step onto the equalities and the inequalities in
-  // `rows` (their values and Jacobians at t), with u's values and Jacobians; false when that
-  // step cannot be taken (dependent rows, a functor failure, a non-finite step).
+  // `rows` (their values and Jacobians at t; with `inside`, aimed at InsideTarget), with u's
+  // values and Jacobians; false when that step cannot be taken (dependent rows, a functor
+  // failure, a non-finite step).
   template <class M>
-  bool CorrectOntoRows(const M& cmc, const FlagList<M::kNumInequalities>& rows,
+  bool CorrectOntoRows(const M& cmc, const FlagList<M::kNumInequalities>& rows, bool inside,
                        const Values<M>& t, Values<M>* u) const {
     using Qr = internal::ConstraintQrFor<M>;
     const int nh = static_cast<int>(t.h.size());
@@ -818,7 +870,10 @@ class SlsqpProjection {
     if (!qr.full_rank()) return false;
     typename Qr::Coeffs rhs(nh + nr);
     rhs.head(nh) = -t.h;
-    for (int j = 0; j < nr; ++j) rhs[nh + j] = -t.g[index[j]];
+    for (int j = 0; j < nr; ++j)
+      rhs[nh + j] =
+          (inside ? InsideTarget(t, index[j], options_.tolerances.feasibility) : 0.0) -
+          t.g[index[j]];
     u->x = t.x + qr.MinNormSolve(rhs);
     return u->x.allFinite() &&
            cmc.EvaluateJacobians(u->x, &u->h, &u->g, &u->J_h_x, &u->J_g_x) == EvalStatus::kOk;
