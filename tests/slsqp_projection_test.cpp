@@ -368,6 +368,16 @@ struct HexagonBox {
     return true;
   }
 };
+// The wedge {x_1 >= 0, x_0 + 2 x_1 >= -3}.
+struct Wedge {
+  static constexpr int kInputSize = 2, kOutputSize = 2;
+  template <class T>
+  bool operator()(const Vector<2, T>& x, Vector<2, T>& g) const {
+    g[0] = x[1];
+    g[1] = x[0] + 2.0 * x[1] + 3.0;
+    return true;
+  }
+};
 }  // namespace
 
 TEST_CASE("slsqp: a polygon with an equality from 1e3 .. 1e12 away", "[slsqp][start][far]") {
@@ -384,6 +394,29 @@ TEST_CASE("slsqp: a polygon with an equality from 1e3 .. 1e12 away", "[slsqp][st
                                  Vector<3>(-1, -1, 0.5)}) {
       const Vector<3> z = t * dir.normalized();
       Vector<3> yn = Vector<3>::Zero(), ys = Vector<3>::Zero();
+      REQUIRE(m.Project(cmc::NewtonProjection{}, z, &yn).exact());
+      const cmc::RetractionResult r = m.Project(slsqp, z, &ys);
+      INFO("z = " << z.transpose() << ": " << cmc::ToString(r.status) << " after "
+                  << r.iterations << " evaluations, y = " << ys.transpose());
+      REQUIRE(r.ok());
+      CHECK(m.MaxViolation(ys) <= cmc::Tolerances{}.feasibility);
+      CHECK((ys - yn).norm() <= 1e-12 * (1.0 + z.norm()));
+    }
+  }
+}
+
+TEST_CASE("slsqp: a wedge whose nearest point is up to 1e12 from the origin",
+          "[slsqp][start][far]") {
+  // Polished onto g_i = 0 exactly at |y| ~ 1e8, a point is below the row's round-off bound
+  // there (16 eps |grad g_i| (1 + |y|) = 4e-7), and Resolvable refused it; the second
+  // polishing aims such rows a little inside. Without it 48 of these 57 projections stalled.
+  const cmc::Cmc m{cmc::Inequalities{Wedge{}}};
+  const cmc::SlsqpProjection slsqp;
+  for (int k = 0; k <= 18; ++k) {
+    const double t = std::pow(10.0, 3.0 + 0.5 * k);
+    for (const Vector<2>& z : {Vector<2>(t, -0.5 * t), Vector<2>(t, -5.0),
+                               Vector<2>(-t, -0.1 * t)}) {
+      Vector<2> yn = Vector<2>::Zero(), ys = Vector<2>::Zero();
       REQUIRE(m.Project(cmc::NewtonProjection{}, z, &yn).exact());
       const cmc::RetractionResult r = m.Project(slsqp, z, &ys);
       INFO("z = " << z.transpose() << ": " << cmc::ToString(r.status) << " after "

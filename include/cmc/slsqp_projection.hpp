@@ -31,10 +31,14 @@
 //    set), from a point perturbed along the null space of the violated constraints' Jacobian
 //    (the `descent` hint first). At most Options::max_restarts further runs, sharing one
 //    max_evaluations budget; a stationary violation at the end is kInfeasible, anything else
-//    kNotConverged.
+//    kNotConverged. From ~1e9 away SLSQP can stop after three evaluations a few ulps from its
+//    start: a run that does not halve the violation is no progress, and Gauss-Newton steps on
+//    the violation (which share the budget) come before the next run.
 //  - From a far start on an empty set SLSQP can run off to |y| ~ 1e14, where two parallel
 //    planes 0.01 apart both evaluate to exactly 0. A point where a row at its boundary cannot
-//    be evaluated to the feasibility tolerance (Resolvable) is not accepted as feasible.
+//    be evaluated to the feasibility tolerance (Resolvable) is not accepted as feasible; unless
+//    it is certified, it starts the next run. One refused only for inequalities on their
+//    boundary is polished again with them aimed a little inside.
 //  - The objective is 0.5 |y - z|^2: its Hessian is the identity, SLSQP's initial quasi-Newton
 //    matrix, so the first step on linear constraints is the projection itself (|y - z|^2 made
 //    it aim at the reflection 2 z - y, and from far away SLSQP never recovered).
@@ -44,8 +48,9 @@
 //    it stops ~1e-7 (relative) from the projection and up to its constraint tolerance off the
 //    constraints. The last polishing step, computed at the returned point, is the KKT
 //    certificate: right multiplier signs and a step of at most optimality_tolerance (1 + |y| +
-//    |z - y|). polish_steps = 0 turns polishing off (raw SLSQP, e.g. for comparisons; its
-//    answers are then kInexact).
+//    |z - y|). A step that lands off its rows by the round-off of z - y (1e-7 from 1e9 away)
+//    is corrected back onto them before it is judged. polish_steps = 0 turns polishing off
+//    (raw SLSQP, e.g. for comparisons; its answers are then kInexact).
 //  - The C++ API reports most outcomes by throwing: nlopt::roundoff_limited (SLSQP's line
 //    search could not make progress; the point is often fine, so it is certified like a normal
 //    return), std::runtime_error (generic NLOPT_FAILURE, e.g. SLSQP's "more than 3n iterations
