@@ -16,7 +16,8 @@
 //   cmc::RetractionResult r = half_sphere.Retract(slsqp, frame, v, &y);   // y = R_x(v)
 //   r = half_sphere.Project(slsqp, x0, &y);            // y = nearest feasible point to x0
 //   if (!r.ok()) { /* y untouched; ToString(r.status) says why */ }
-//   // r.iterations: NLopt objective evaluations plus polishing steps, over all SLSQP runs.
+//   // r.iterations: NLopt objective evaluations and restoration steps (which share
+//   // max_evaluations), plus polishing steps, over all SLSQP runs.
 //
 // NLopt 2.7 pitfalls this header handles (each is a way to get a wrong "success" otherwise):
 //  - SLSQP can report success (XTOL/FTOL reached, even plain SUCCESS) at an infeasible point
@@ -30,10 +31,14 @@
 //    set), from a point perturbed along the null space of the violated constraints' Jacobian
 //    (the `descent` hint first). At most Options::max_restarts further runs, sharing one
 //    max_evaluations budget; a stationary violation at the end is kInfeasible, anything else
-//    kNotConverged.
+//    kNotConverged. From ~1e9 away SLSQP can stop after three evaluations a few ulps from its
+//    start: a run that does not halve the violation is no progress, and Gauss-Newton steps on
+//    the violation (which share the budget) come before the next run.
 //  - From a far start on an empty set SLSQP can run off to |y| ~ 1e14, where two parallel
 //    planes 0.01 apart both evaluate to exactly 0. A point where a row at its boundary cannot
-//    be evaluated to the feasibility tolerance (Resolvable) is not accepted as feasible.
+//    be evaluated to the feasibility tolerance (Resolvable) is not accepted as feasible; unless
+//    it is certified, it starts the next run. One refused only for inequalities on their
+//    boundary is polished again with them aimed a little inside.
 //  - The objective is 0.5 |y - z|^2: its Hessian is the identity, SLSQP's initial quasi-Newton
 //    matrix, so the first step on linear constraints is the projection itself (|y - z|^2 made
 //    it aim at the reflection 2 z - y, and from far away SLSQP never recovered).
@@ -43,8 +48,9 @@
 //    it stops ~1e-7 (relative) from the projection and up to its constraint tolerance off the
 //    constraints. The last polishing step, computed at the returned point, is the KKT
 //    certificate: right multiplier signs and a step of at most optimality_tolerance (1 + |y| +
-//    |z - y|). polish_steps = 0 turns polishing off (raw SLSQP, e.g. for comparisons; its
-//    answers are then kInexact).
+//    |z - y|). A step that lands off its rows by the round-off of z - y (1e-7 from 1e9 away)
+//    is corrected back onto them before it is judged. polish_steps = 0 turns polishing off
+//    (raw SLSQP, e.g. for comparisons; its answers are then kInexact).
 //  - The C++ API reports most outcomes by throwing: nlopt::roundoff_limited (SLSQP's line
 //    search could not make progress; the point is often fine, so it is certified like a normal
 //    return), std::runtime_error (generic NLOPT_FAILURE, e.g. SLSQP's "more than 3n iterations
@@ -98,7 +104,9 @@ class SlsqpProjection {
  public:
   struct Options {
     Tolerances tolerances;        // feasibility is the certificate; active/rank for polishing
-    int max_evaluations = 200;    // NLopt maxeval per projection (values below 1 count as 1)
+    // NLopt evaluations per projection, shared with the Gauss-Newton restoration steps
+    // between runs (values below 1 count as 1).
+    int max_evaluations = 200;
     // NLopt's step test |dy_i| < xtol_rel |y_i| (checked only at points NLopt deems feasible).
     // SLSQP itself cannot place y better than ~1e-7 (see Polish), so a tighter value only buys
     // evaluations (measured on the test CMCs: 1e-13 costs ~35% more than 1e-8 for the same
@@ -397,10 +405,11 @@ class SlsqpProjection {
     bool have_feasible = false;
     double feasible_violation = 0.0;
     int polishing = 0;  // polishing steps, over all runs
+    int restoration = 0;  // restoration steps, over all runs (they count against `budget`)
     int perturbations = 0;
     RetractionStatus failure = RetractionStatus::kNotConverged;
     for (int run = 0; run <= options_.max_restarts; ++run) {
-      const int left = budget - problem.evaluations;
+      const int left = budget - problem.evaluations - restoration;
       if (left <= 0) break;
       problem.cache = start;
       problem.inverse_scale = 1.0 / DistanceScale<M>(z, start);
@@ -408,7 +417,7 @@ class SlsqpProjection {
       problem.have_jacobians = true;
       std::vector<double> y(start.x.data(), start.x.data() + n);
       const RetractionStatus ran = RunSlsqp(&problem, left, &y);
-      result.iterations = problem.evaluations + polishing;
+      result.iterations = problem.evaluations + restoration + polishing;
 #ifdef CMC_PW_TRACE
       std::fprintf(stderr, "run %d: status %s\n", run, ToString(ran));
 #endif
@@ -428,7 +437,26 @@ class SlsqpProjection {
           cmc.EvaluateJacobians(s.x, &s.h, &s.g, &s.J_h_x, &s.J_g_x) == EvalStatus::kOk;
       if (have_jacobians) {
         viol = M::Violation(s.h, s.g);
-        certified = Polish(cmc, z, &s, &viol, &polishing);
+        const int before = polishing;
+        certified =
+            Polish(cmc, z, options_.polish_steps, /*inside=*/false, &s, &viol, &polishing);
+        if (viol <= tol.feasibility && !Resolvable(s, tol.feasibility) &&
+            EqualitiesResolvable(s, tol.feasibility)) {
+          // Only inequalities on their boundary are at fault (far from the origin a polished
+          // point lands on g_i = 0 exactly, below their round-off): polish again with them
+          // aimed a little inside, within what is left of this run's polishing steps (one at
+          // least; the caps allow polish_steps + 1 per run).
+          Values<M> u = s;
+          double u_viol = viol;
+          const bool u_certified =
+              Polish(cmc, z, options_.polish_steps - (polishing - before) + 1,
+                     /*inside=*/true, &u, &u_viol, &polishing);
+          if (u_viol <= tol.feasibility && Resolvable(u, tol.feasibility)) {
+            s = u;
+            viol = u_viol;
+            certified = u_certified;
+          }
+        }
       } else if (cmc.Evaluate(s.x, &s.h, &s.g) == EvalStatus::kOk) {
         // Values but no finite Jacobian at SLSQP's point (its line search only needed values):
         // judged without polishing, and never certified (no KKT test without gradients).
@@ -437,16 +465,21 @@ class SlsqpProjection {
         failure = RetractionStatus::kEvaluationFailed;
         break;
       }
-      result.iterations = problem.evaluations + polishing;
+      result.iterations = problem.evaluations + restoration + polishing;
 #ifdef CMC_PW_TRACE
       std::fprintf(stderr, "run %d: start viol %g -> %g certified %d evals %d |y| %g\n", run, M::Violation(start.h, start.g), viol, int(certified), problem.evaluations, s.x.norm());
 #endif
       if (viol <= tol.feasibility && have_jacobians && !Resolvable(s, tol.feasibility)) {
         // SLSQP ran off to where a row at its boundary cannot be evaluated to the tolerance
         // (two parallel planes 0.01 apart both round to 0 at |y| ~ 1e14): that is no feasible
-        // point, whatever the values say.
+        // point, whatever the values say. Unless polishing certified it as the projection, it
+        // is still a start for the next run: from 1e8 away SLSQP can stop at such a point 4e5
+        // from a projection that is O(1), and the next run goes on towards it. (A feasible
+        // point of an earlier run, if any, is still returned as kInexact.)
         failure = RetractionStatus::kNotConverged;
-        break;  // (a feasible point of an earlier run, if any, is still returned as kInexact)
+        if (certified) break;
+        start = s;
+        continue;
       }
       if (viol <= tol.feasibility) {
         if (certified) {
@@ -471,8 +504,12 @@ class SlsqpProjection {
       const internal::ViolatedRows<M> v(s.h, s.g, s.J_h_x, s.J_g_x, n);
       const internal::ViolatedRows<M> v0(start.h, start.g, start.J_h_x, start.J_g_x, n);
       // Stationary violation above the tolerance: a local minimum (the set looks empty) or a
-      // saddle (a symmetric start). Step off along the null space of J_V and run again.
-      if (v.Stationary(s.x.norm(), kStationary) || !(v.theta() < v0.theta())) {
+      // saddle (a symmetric start). Step off along the null space of J_V and run again. A run
+      // that did not even halve theta counts as no progress: from ~1e9 away SLSQP can stop
+      // (XTOL_REACHED after three evaluations) a few ulps from its start, and run after run
+      // from there would use up the restarts without Restore ever being tried.
+      if (v.Stationary(s.x.norm(), kStationary) ||
+          !(v.theta() < kRunProgress * v0.theta())) {
         const bool stationary = v.Stationary(s.x.norm(), kStationary);
         failure = stationary ? RetractionStatus::kInfeasible : RetractionStatus::kNotConverged;
         const internal::ViolationNullSpace<M> null(v);
@@ -498,8 +535,10 @@ class SlsqpProjection {
         // No progress where theta is not stationary (from far away SLSQP's line search gives
         // up at once, or it returns its start): Gauss-Newton steps towards the constraints,
         // then SLSQP again from there.
-        if (Restore(cmc, &s, &polishing)) {
-          result.iterations = problem.evaluations + polishing;
+        const int steps =
+            std::min(kMaxRestorationSteps, budget - problem.evaluations - restoration);
+        if (steps > 0 && Restore(cmc, steps, &s, &restoration)) {
+          result.iterations = problem.evaluations + restoration + polishing;
           start = s;
           continue;
         }
@@ -523,18 +562,47 @@ class SlsqpProjection {
   // estimates the rounding of sum_j a_ij y_j, so there a value within the tolerance is luck.
   template <class M>
   static bool Resolvable(const Values<M>& s, double feasibility) {
-    const double unit = 16.0 * std::numeric_limits<double>::epsilon() * (1.0 + s.x.norm());
-    if constexpr (M::kNumEqualities != 0) {
-      for (int i = 0; i < s.h.size(); ++i)
-        if (unit * s.J_h_x.row(i).norm() > feasibility) return false;
-    }
+    if (!EqualitiesResolvable(s, feasibility)) return false;
     if constexpr (M::kNumInequalities != 0) {
+      const double unit = RoundoffUnit(s.x);
       for (int i = 0; i < s.g.size(); ++i) {
         const double bound = unit * s.J_g_x.row(i).norm();
         if (bound > feasibility && s.g[i] <= bound) return false;
       }
     }
     return true;
+  }
+
+  // The equality part of Resolvable.
+  template <class M>
+  static bool EqualitiesResolvable(const Values<M>& s, double feasibility) {
+    if constexpr (M::kNumEqualities != 0) {
+      const double unit = RoundoffUnit(s.x);
+      for (int i = 0; i < s.h.size(); ++i)
+        if (unit * s.J_h_x.row(i).norm() > feasibility) return false;
+    }
+    (void)s, (void)feasibility;
+    return true;
+  }
+
+  // Resolvable's round-off of a row per unit of its gradient's norm at y.
+  template <class Point>
+  static double RoundoffUnit(const Point& y) {
+    return 16.0 * std::numeric_limits<double>::epsilon() * (1.0 + y.norm());
+  }
+
+  // The value a second polishing aims an inequality at when the first one ended on its boundary
+  // where Resolvable refuses it: twice its round-off bound inside where that bound exceeds the
+  // feasibility tolerance, else 0 (an inequality-only polygon whose nearest point is 3e7 from
+  // the origin; the Newton policy's restoration aims inside the same way).
+  template <class M>
+  static double InsideTarget(const Values<M>& s, int i, double feasibility) {
+    if constexpr (M::kNumInequalities != 0) {
+      const double bound = RoundoffUnit(s.x) * s.J_g_x.row(i).norm();
+      return bound > feasibility ? 2.0 * bound : 0.0;
+    }
+    (void)s, (void)i, (void)feasibility;
+    return 0.0;
   }
 
   // The objective's scale for a run from `start`: the distance to z, or to the constraints to
@@ -562,13 +630,13 @@ class SlsqpProjection {
   }
 
   // Gauss-Newton steps on the violation theta (internal::ViolatedRows), with backtracking,
-  // until y is feasible, a step fails, or kMaxRestorationSteps; each step counts as an
-  // iteration. True when theta decreased.
+  // until y is feasible, a step fails, or max_steps; each step counts in *iterations. True
+  // when theta decreased.
   template <class M>
-  bool Restore(const M& cmc, Values<M>* s, int* iterations) const {
+  bool Restore(const M& cmc, int max_steps, Values<M>* s, int* iterations) const {
     const int n = static_cast<int>(s->x.size());
     const double theta_start = internal::ViolationTheta(s->h, s->g);
-    for (int k = 0; k < kMaxRestorationSteps; ++k) {
+    for (int k = 0; k < max_steps; ++k) {
       if (M::Violation(s->h, s->g) <= options_.tolerances.feasibility) break;
       const internal::ViolatedRows<M> v(s->h, s->g, s->J_h_x, s->J_g_x, n);
       const typename M::Point step = v.LevenbergMarquardtStep(1e-10);
@@ -579,6 +647,10 @@ class SlsqpProjection {
       // decrease per step is tiny next to theta, and the restoration must still reach it so
       // that the perturbation off it can run.
       const double predicted = theta0 - 0.5 * (v.c + v.J.lazyProduct(step)).squaredNorm();
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "  restore k %d rows %d theta %g predicted %g |step| %g\n", k,
+                   v.rows(), theta0, predicted, step.norm());
+#endif
       if (!(predicted > 0.0)) break;
       Values<M> t;
       bool accepted = false;
@@ -589,6 +661,9 @@ class SlsqpProjection {
         const double theta = internal::ViolationTheta(t.h, t.g);
         accepted = theta < theta0 && theta0 - theta >= 1e-4 * alpha * predicted;
       }
+#ifdef CMC_PW_TRACE
+      std::fprintf(stderr, "  restore k %d accepted %d alpha %g\n", k, int(accepted), alpha);
+#endif
       if (!accepted) break;
       ++*iterations;
       if (cmc.EvaluateJacobians(t.x, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) break;
@@ -597,6 +672,8 @@ class SlsqpProjection {
     return internal::ViolationTheta(s->h, s->g) < theta_start;
   }
   static constexpr int kMaxRestorationSteps = 100;
+  // A run that leaves more than this fraction of theta made no progress (see Solve).
+  static constexpr double kRunProgress = 0.5;
 
   // theta is stationary (internal::ViolatedRows) below this; perturbations move by this times
   // (1 + |y|). SLSQP does not converge to a stationary violation as tightly as the Newton
@@ -611,9 +688,10 @@ class SlsqpProjection {
   // tolerance, or further when it gave up). Each step here is the linearized projection
   // restricted to the constraints SLSQP left active (the equalities and the inequalities within
   // Tolerances::active of their boundary, which includes the violated ones):
-  //   d = argmin |y + d - z|^2  s.t.  c_A + J_A d = 0,
-  // i.e. a min-norm Newton step onto the constraints plus the projection of the residual onto
-  // their tangent space. It uses gradients, not objective differences, so it reaches round-off;
+  //   d = argmin |y + d - z|^2  s.t.  c_A + J_A d = 0
+  // (with `inside`, an inequality is aimed a little inside where it cannot be evaluated to the
+  // tolerance, InsideTarget), i.e. a min-norm Newton step onto the constraints plus the
+  // projection of the residual onto their tangent space. At most max_steps steps. It uses gradients, not objective differences, so it reaches round-off;
   // it is Gauss-Newton (no constraint curvature), linear with rate ~ curvature * |y - z|. SLSQP
   // keeps the work it is good at: finding the active set from any start. An inequality in A
   // that is satisfied but whose multiplier has the wrong sign (the projection would leave it)
@@ -626,8 +704,8 @@ class SlsqpProjection {
   // Returns true when the step computed at the returned point certifies it: right signs and at
   // most optimality_tolerance (1 + |y| + |z - y|).
   template <class M>
-  bool Polish(const M& cmc, const typename M::Point& z, Values<M>* s, double* viol,
-              int* iterations) const {
+  bool Polish(const M& cmc, const typename M::Point& z, int max_steps, bool inside,
+              Values<M>* s, double* viol, int* iterations) const {
     using Point = typename M::Point;
     using Qr = internal::ConstraintQrFor<M>;
     constexpr int NG = M::kNumInequalities;
@@ -641,7 +719,7 @@ class SlsqpProjection {
     double best_viol = *viol;
     bool best_certified = false;
     double previous_step = std::numeric_limits<double>::infinity();
-    for (int k = 0; k <= options_.polish_steps; ++k) {
+    for (int k = 0; k <= max_steps; ++k) {
       // Constraints SLSQP left active (and the violated ones), in index order.
       FlagList<NG> in_rows(ng);
       for (int i = 0; i < ng; ++i) {
@@ -672,7 +750,9 @@ class SlsqpProjection {
         if (!qr.full_rank()) break;
         typename Qr::Coeffs rhs(nh + nr);
         rhs.head(nh) = -s->h;
-        for (int j = 0; j < nr; ++j) rhs[nh + j] = -s->g[rows[j]];
+        for (int j = 0; j < nr; ++j)
+          rhs[nh + j] = (inside ? InsideTarget(*s, rows[j], tol.feasibility) : 0.0) -
+                        s->g[rows[j]];
         const Point d_p = qr.MinNormSolve(rhs);
         const Point r = z - s->x - d_p;
         // z - (y + d) = A c: c are the multipliers of the step (c = -lambda for inequalities).
@@ -741,13 +821,24 @@ class SlsqpProjection {
                        step <= options_.optimality_tolerance *
                                    (1.0 + s->x.norm() + (z - s->x).norm());
       previous_step = step;
-      if (k == options_.polish_steps) break;
+      if (k == max_steps) break;
       if (best_certified && step <= 1e-15 * (1.0 + s->x.norm())) break;  // at round-off
       Values<M> t;
       t.x = s->x + d;
       ++*iterations;
       if (cmc.EvaluateJacobians(t.x, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) break;
-      const double tv = M::Violation(t.h, t.g);
+      double tv = M::Violation(t.h, t.g);
+      if (!(tv <= std::max(*viol, target))) {
+        // d = d_p + (r - A c) subtracts terms of size |z - y|, so from 1e9 away the step lands
+        // ~eps |z - y| off the rows it keeps (1e-7) even where they can be evaluated to 1e-15:
+        // one min-norm Newton step back onto them at t, with t's own values, before t is
+        // judged (the Newton policy's second-order correction; part of this polishing step).
+        Values<M> u;
+        if (CorrectOntoRows(cmc, in_rows, inside, t, &u)) {
+          t = u;
+          tv = M::Violation(t.h, t.g);
+        }
+      }
       bool others_ok = true;
       for (int i = 0; i < ng; ++i) others_ok = others_ok && (in_rows[i] || t.g[i] >= -target);
 #ifdef CMC_PW_TRACE
@@ -761,6 +852,36 @@ class SlsqpProjection {
     *s = best;
     *viol = best_viol;
     return best_certified;
+  }
+
+  // *u = t moved by the min-norm Newton step onto the equalities and the inequalities in
+  // `rows` (their values and Jacobians at t; with `inside`, aimed at InsideTarget), with u's
+  // values and Jacobians; false when that step cannot be taken (dependent rows, a functor
+  // failure, a non-finite step).
+  template <class M>
+  bool CorrectOntoRows(const M& cmc, const FlagList<M::kNumInequalities>& rows, bool inside,
+                       const Values<M>& t, Values<M>* u) const {
+    using Qr = internal::ConstraintQrFor<M>;
+    const int nh = static_cast<int>(t.h.size());
+    const int ng = static_cast<int>(t.g.size());
+    int nr = 0;
+    for (int i = 0; i < ng; ++i) nr += rows[i] ? 1 : 0;
+    IndexList<M::kNumInequalities> index(nr);
+    for (int i = 0, j = 0; i < ng; ++i)
+      if (rows[i]) index[j++] = i;
+    if (nh + nr == 0) return false;
+    Qr qr;
+    qr.Compute(internal::StackGradients<M>(t.J_h_x, t.J_g_x, index), options_.tolerances.rank);
+    if (!qr.full_rank()) return false;
+    typename Qr::Coeffs rhs(nh + nr);
+    rhs.head(nh) = -t.h;
+    for (int j = 0; j < nr; ++j)
+      rhs[nh + j] =
+          (inside ? InsideTarget(t, index[j], options_.tolerances.feasibility) : 0.0) -
+          t.g[index[j]];
+    u->x = t.x + qr.MinNormSolve(rhs);
+    return u->x.allFinite() &&
+           cmc.EvaluateJacobians(u->x, &u->h, &u->g, &u->J_h_x, &u->J_g_x) == EvalStatus::kOk;
   }
 
   Options options_;
