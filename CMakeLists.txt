@@ -11,6 +11,8 @@ endif()
 option(CMC_BUILD_TESTS "Build the cmc tests" ${CMC_TOP_LEVEL})
 option(CMC_BUILD_EXAMPLES "Build the cmc examples" ${CMC_TOP_LEVEL})
 option(CMC_BUILD_BENCHMARKS "Build the cmc benchmarks" ${CMC_TOP_LEVEL})
+# The Google Benchmark binaries (timings only, no test runs them); scripts/test.sh turns them off.
+option(CMC_BUILD_TIMING_BENCHMARKS "Build the Google Benchmark timing binaries" ON)
 option(CMC_HEADER_CHECK "Compile every public header on its own" ${CMC_TOP_LEVEL})
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)

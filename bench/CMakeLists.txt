@@ -1,12 +1,27 @@
 # Benchmarks of the cmc kernels (tangent space, cone projection, retraction, a whole solve),
 # each in a fixed-size and a Dynamic-size variant. bench/fixed_vs_dynamic.py compares them.
-find_package(benchmark REQUIRED)
+# The timing binaries (Google Benchmark) are built unless CMC_BUILD_TIMING_BENCHMARKS is off.
+if(CMC_BUILD_TIMING_BENCHMARKS)
+  find_package(benchmark REQUIRED)
 
-add_executable(kernels_benchmark kernels_benchmark.cpp)
-target_link_libraries(kernels_benchmark PRIVATE cmc::cmc benchmark::benchmark)
-# Reuses the CMCs of the tests (tests/test_problems.hpp).
-target_include_directories(kernels_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
-cmc_warnings(kernels_benchmark)
+  add_executable(kernels_benchmark kernels_benchmark.cpp)
+  target_link_libraries(kernels_benchmark PRIVATE cmc::cmc benchmark::benchmark)
+  # Reuses the CMCs of the tests (tests/test_problems.hpp).
+  target_include_directories(kernels_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  cmc_warnings(kernels_benchmark)
+
+  # Newton projection against the SLSQP policy on the same retractions.
+  add_executable(retraction_policies_benchmark retraction_policies_benchmark.cpp)
+  target_link_libraries(retraction_policies_benchmark PRIVATE cmc::nlopt benchmark::benchmark)
+  target_include_directories(retraction_policies_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  cmc_warnings(retraction_policies_benchmark)
+
+  # Cost of one LM iteration as the product grows (10, 100, 1000 half-sphere points).
+  add_executable(lm_scaling_benchmark lm_scaling_benchmark.cpp)
+  target_link_libraries(lm_scaling_benchmark PRIVATE cmc::cmc benchmark::benchmark)
+  target_include_directories(lm_scaling_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  cmc_warnings(lm_scaling_benchmark)
+endif()
 
 # hs_suite: added by the lead
 # The Hock-Schittkowski suite beside NLopt SLSQP and (when installed) IPOPT.
@@ -33,18 +48,6 @@ if(CMC_BUILD_TESTS)
     COMMAND hs_suite --problems ${CMAKE_CURRENT_SOURCE_DIR}/hs/hs_problems.json
             --require-solved 31 --require-iterate-violation 1e-9)
 endif()
-
-# Newton projection against the SLSQP policy on the same retractions.
-add_executable(retraction_policies_benchmark retraction_policies_benchmark.cpp)
-target_link_libraries(retraction_policies_benchmark PRIVATE cmc::nlopt benchmark::benchmark)
-target_include_directories(retraction_policies_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
-cmc_warnings(retraction_policies_benchmark)
-
-# Cost of one LM iteration as the product grows (10, 100, 1000 half-sphere points).
-add_executable(lm_scaling_benchmark lm_scaling_benchmark.cpp)
-target_link_libraries(lm_scaling_benchmark PRIVATE cmc::cmc benchmark::benchmark)
-target_include_directories(lm_scaling_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
-cmc_warnings(lm_scaling_benchmark)
 
 # cmc_fuzz: random problems from several families, every driver with every retraction policy,
 # each solve checked by the harness's own evaluation of the constraints (docs/fuzz.md).

@@ -7,8 +7,9 @@
 #   doc_snippets.build  builds the target cmc_doc_snippets (one generated translation unit
 #                       holding every snippet, each in its own namespace, compiled at -O0)
 #   doc_snippets.run    runs every program snippet; fails when one returns non-zero
-# The target is EXCLUDE_FROM_ALL: a drifted doc fails its test, not everyone's build. Its cost
-# is one -O0 compile (`time ctest --test-dir build -L doc_snippets` prints it).
+# The target is part of the default build (a drifted doc fails the build of the tests, and the
+# doc_snippets.build test with it); its cost is one -O0 compile, about 3 minutes of CPU.
+# CMC_DOC_SNIPPETS=OFF leaves it out.
 # `ctest -LE doc_snippets` skips it (the sanitizer build has nothing to add here).
 
 if(NOT CMC_BUILD_TESTS)
@@ -37,7 +38,9 @@ add_custom_command(OUTPUT "${cmc_doc_source}"
   COMMENT "Extracting the C++ snippets of README.md and docs/"
   VERBATIM)
 
-add_executable(cmc_doc_snippets EXCLUDE_FROM_ALL "${cmc_doc_source}")
+# Part of the default build: compiled beside the other targets by `make -j2` it costs half its
+# time in wall clock, where built by its test it ran alone while the other tests were done.
+add_executable(cmc_doc_snippets "${cmc_doc_source}")
 target_link_libraries(cmc_doc_snippets PRIVATE cmc::cmc)
 # A snippet that needs NLopt (SlsqpProjection) is compiled only when NLopt is there.
 if(TARGET cmc::nlopt)

@@ -52,12 +52,17 @@ if(nlohmann_json_FOUND AND CMC_TEST_BENCH_CODE)
 endif()
 catch_discover_tests(cmc_tests)
 
-# The fixed-size kernels make no heap allocation (a plain program: it replaces malloc).
-add_executable(no_allocation_test no_allocation_test.cpp)
-target_link_libraries(no_allocation_test PRIVATE cmc::cmc)
-target_compile_options(no_allocation_test PRIVATE ${cmc_test_optimization})
-cmc_warnings(no_allocation_test)
-add_test(NAME no_allocation COMMAND no_allocation_test)
+# The fixed-size kernels make no heap allocation (a plain program: it replaces malloc). The
+# sanitizer build of CI leaves it out (the sanitizers bring their own malloc, and the kernels it
+# runs are run by the other tests there too).
+option(CMC_TEST_NO_ALLOCATION "Build and run the no-allocation test" ON)
+if(CMC_TEST_NO_ALLOCATION)
+  add_executable(no_allocation_test no_allocation_test.cpp)
+  target_link_libraries(no_allocation_test PRIVATE cmc::cmc)
+  target_compile_options(no_allocation_test PRIVATE ${cmc_test_optimization})
+  cmc_warnings(no_allocation_test)
+  add_test(NAME no_allocation COMMAND no_allocation_test)
+endif()
 
 # Misuse must fail to compile with a message that starts with "cmc:". Each case is a target
 # excluded from the default build; the test builds it and expects the message.
