@@ -378,6 +378,22 @@ struct Wedge {
     return true;
   }
 };
+
+// The SLSQP policy projects z feasibly onto the same point as the certified Newton projection
+// (a convex set: the projection is unique), to 1e-12 of |z|.
+template <class M>
+void CheckProjectsLikeNewton(const M& m, const cmc::SlsqpProjection& slsqp,
+                             const typename M::Point& z) {
+  typename M::Point yn = M::Point::Zero(z.size()), ys = M::Point::Zero(z.size());
+  REQUIRE(m.Project(cmc::NewtonProjection{}, z, &yn).exact());
+  const cmc::RetractionResult r = m.Project(slsqp, z, &ys);
+  INFO("z = " << z.transpose() << ": " << cmc::ToString(r.status) << " after "
+              << r.iterations << " evaluations, y = " << ys.transpose());
+  REQUIRE(r.ok());
+  CHECK(m.MaxViolation(ys) <= cmc::Tolerances{}.feasibility);
+  CHECK((ys - yn).norm() <= 1e-12 * (1.0 + z.norm()));
+}
+
 }  // namespace
 
 TEST_CASE("slsqp: a polygon with an equality from 1e3 .. 1e12 away", "[slsqp][start][far]") {
@@ -393,14 +409,7 @@ TEST_CASE("slsqp: a polygon with an equality from 1e3 .. 1e12 away", "[slsqp][st
                                  Vector<3>(0.2, 0.1, -3), Vector<3>(1, 1, 1),
                                  Vector<3>(-1, -1, 0.5)}) {
       const Vector<3> z = t * dir.normalized();
-      Vector<3> yn = Vector<3>::Zero(), ys = Vector<3>::Zero();
-      REQUIRE(m.Project(cmc::NewtonProjection{}, z, &yn).exact());
-      const cmc::RetractionResult r = m.Project(slsqp, z, &ys);
-      INFO("z = " << z.transpose() << ": " << cmc::ToString(r.status) << " after "
-                  << r.iterations << " evaluations, y = " << ys.transpose());
-      REQUIRE(r.ok());
-      CHECK(m.MaxViolation(ys) <= cmc::Tolerances{}.feasibility);
-      CHECK((ys - yn).norm() <= 1e-12 * (1.0 + z.norm()));
+      CheckProjectsLikeNewton(m, slsqp, z);
     }
   }
 }
@@ -416,14 +425,7 @@ TEST_CASE("slsqp: a wedge whose nearest point is up to 1e12 from the origin",
     const double t = std::pow(10.0, 3.0 + 0.5 * k);
     for (const Vector<2>& z : {Vector<2>(t, -0.5 * t), Vector<2>(t, -5.0),
                                Vector<2>(-t, -0.1 * t)}) {
-      Vector<2> yn = Vector<2>::Zero(), ys = Vector<2>::Zero();
-      REQUIRE(m.Project(cmc::NewtonProjection{}, z, &yn).exact());
-      const cmc::RetractionResult r = m.Project(slsqp, z, &ys);
-      INFO("z = " << z.transpose() << ": " << cmc::ToString(r.status) << " after "
-                  << r.iterations << " evaluations, y = " << ys.transpose());
-      REQUIRE(r.ok());
-      CHECK(m.MaxViolation(ys) <= cmc::Tolerances{}.feasibility);
-      CHECK((ys - yn).norm() <= 1e-12 * (1.0 + z.norm()));
+      CheckProjectsLikeNewton(m, slsqp, z);
     }
   }
 }
