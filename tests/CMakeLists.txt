@@ -7,6 +7,14 @@ include(Catch)
 # cores sat half idle at the end (`time cmake --build <dir> -j2` of the sanitizer build of
 # .ci/run: 497 s that way, 429 s this way).
 set(cmc_test_sources "")
+# The convergence suites over random points and problems: the SLSQP policy's invariants and
+# its agreement with the Newton policy, and the dense drivers. The sanitizer build of CI leaves
+# them out: they run the kernels that the other translation units test with every bad input,
+# and they are a third of that build's compile time.
+option(CMC_TEST_CONVERGENCE_SUITES "Build the random-point SLSQP and dense-driver suites" ON)
+if(NLopt_FOUND AND CMC_TEST_CONVERGENCE_SUITES)
+  list(APPEND cmc_test_sources slsqp_invariants_test.cpp)
+endif()
 # The NLopt SLSQP retraction policy, when NLopt is installed.
 if(NLopt_FOUND)
   list(APPEND cmc_test_sources slsqp_projection_test.cpp)
@@ -17,9 +25,11 @@ list(APPEND cmc_test_sources
   sparse_component_test.cpp
   sparse_lm_test.cpp
   sparse_step_qp_test.cpp
-  problem_test.cpp
-  drivers_test.cpp
-  gradient_descent_test.cpp
+  problem_test.cpp)
+if(CMC_TEST_CONVERGENCE_SUITES)
+  list(APPEND cmc_test_sources drivers_test.cpp gradient_descent_test.cpp)
+endif()
+list(APPEND cmc_test_sources
   main.cpp
   functor_test.cpp
   derivative_check_test.cpp

@@ -182,6 +182,78 @@ TEST_CASE("sparse LM: the closed-form projection onto upper half circles", "[spa
   }
 }
 
+namespace {
+
+// The half-circle problem with p_x in thousandths: (a / 1000)^2 + b^2 = 1, b >= 0, and the pull
+// r = (a / 1000 - t_x, b - t_y). Its minimizer is the half circle's, with a = 1000 p_x.
+constexpr double kMilli = 1000.0;
+struct OnEllipse {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<2>;
+  template <class T>
+  bool operator()(const Vector<2, T>& p, Vector<1, T>& h) const {
+    h[0] = (p[0] / kMilli) * (p[0] / kMilli) + p[1] * p[1] - 1.0;
+    return true;
+  }
+};
+struct PullMilli {
+  Vector<2> target;
+  static constexpr int kOutputSize = 2;
+  using Blocks = cmc::BlockSizes<2>;
+  template <class T>
+  bool operator()(const Vector<2, T>& p, Vector<2, T>& r) const {
+    r[0] = p[0] / kMilli - target[0];
+    r[1] = p[1] - target[1];
+    return true;
+  }
+};
+
+}  // namespace
+
+TEST_CASE("sparse LM: badly scaled variables, with and without Jacobi scaling",
+          "[sparse][lm][scaling]") {
+  // The answer does not depend on the scaling, only the path does.
+  cmc::Problem problem;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-2.0, 2.0);
+  std::vector<Vector<2>> targets;
+  for (int i = 0; i < 12; ++i) {
+    const double tx = u(rng);
+    targets.emplace_back(tx, u(rng));
+    const auto p = problem.AddVariable<2>(Vector<2>(0.0, 1.0));
+    REQUIRE(problem.AddEquality(OnEllipse{}, p).ok());
+    REQUIRE(problem.AddInequality(Upper{}, p).ok());
+    REQUIRE(problem.AddCost(PullMilli{targets.back()}, 0.1, p).ok());
+  }
+  REQUIRE(problem.Finalize());
+  std::vector<Eigen::VectorXd> xs;
+  for (bool scaled : {true, false}) {
+    Eigen::VectorXd x = problem.initial_point();
+    cmc::sparse::LevenbergMarquardt lm;
+    lm.jacobi_scaling = scaled;
+    lm.options.max_iterations = 2000;
+    double worst = 0.0;
+    const cmc::Summary s = lm.Solve(problem, &x, [&](const cmc::IterationSummary&,
+                                                     const Eigen::VectorXd& xi) {
+      worst = std::max(worst, problem.MaxViolation(xi));
+    });
+    INFO("jacobi_scaling " << scaled << "\n" << s.FullReport());
+    REQUIRE(s.converged());
+    CHECK(worst <= lm.options.tolerances.feasibility);
+    xs.push_back(x);
+  }
+  // Both reach the closed form of the half circle in the unscaled coordinates (a / 1000, b).
+  for (int i = 0; i < 12; ++i) {
+    const Vector<2>& t = targets[static_cast<std::size_t>(i)];
+    const Vector<2> expected =
+        t[1] >= 0.0 ? Vector<2>(t / t.norm()) : Vector<2>(t[0] >= 0.0 ? 1.0 : -1.0, 0.0);
+    for (const Eigen::VectorXd& x : xs) {
+      const Vector<2> got(x[2 * i] / kMilli, x[2 * i + 1]);
+      CHECK((got - expected).norm() < 1e-8);
+    }
+  }
+}
+
 TEST_CASE("sparse LM: any number of threads gives bitwise the same solve", "[sparse][lm]") {
   cmc::Problem problem;
   std::mt19937 rng(11);

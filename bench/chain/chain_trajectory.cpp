@@ -32,7 +32,7 @@ namespace {
 struct Args {
   int links = 5, knots = 10, threads = 1;
   std::string solver = "ipopt", json;
-  int print_level = 0, max_iter = 3000, curvature = 1;
+  int print_level = 0, max_iter = 3000, curvature = 1, scaling = 1;
   double max_cpu_time = 3600.0;
 };
 
@@ -111,6 +111,7 @@ bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*
   lm.num_threads = a.threads;
   lm.options.max_iterations = a.max_iter;
   lm.options.constraint_curvature = a.curvature == 1;
+  lm.jacobi_scaling = a.scaling == 1;
   lm.options.max_solver_time_in_seconds = a.max_cpu_time;
   Eigen::VectorXd x = c.problem.initial_point();
   double worst = 0.0;
@@ -152,8 +153,9 @@ void Usage() {
   std::fprintf(stderr,
                "usage: chain_trajectory [--links L] [--knots K] [--solver ipopt|cmc] "
                "[--threads T] [--json FILE] [--print-level N] [--max-iter N] "
-               "[--max-cpu-time S] [--curvature 0|1]\n"
-               "  --curvature: cmc only, the constraints' curvature in the model (default 1)\n");
+               "[--max-cpu-time S] [--curvature 0|1] [--scaling 0|1]\n"
+               "  --curvature: cmc only, the constraints' curvature in the model (default 1)\n"
+               "  --scaling: cmc only, Jacobi scaling of the variables (default 1)\n");
 }
 
 bool Parse(int argc, char** argv, Args* a) {
@@ -181,6 +183,7 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--print-level") ok = integer(&a->print_level);
     else if (k == "--max-iter") ok = integer(&a->max_iter);
     else if (k == "--curvature") ok = integer(&a->curvature) && a->curvature <= 1;
+    else if (k == "--scaling") ok = integer(&a->scaling) && a->scaling >= 0 && a->scaling <= 1;
     else if (k == "--max-cpu-time") a->max_cpu_time = std::strtod(v, &end), ok = *end == '\0';
     else {
       std::fprintf(stderr, "chain_trajectory: unknown option %s\n", k.c_str());

@@ -87,7 +87,12 @@ struct ComponentFrame {
   FlagList<Dynamic> cone_working_set;   // warm start of the cone QP (by entry of `active`)
   Eigen::VectorXd cone_multipliers;     // of the last ProjectOntoCone, >= 0
   FrameStatus status = FrameStatus::kEvaluationFailed;
+  // Variable scaling (set by the owner; empty: none): y = s (.) p for the component's point p in
+  // the problem's units, inv_scale = 1 / s, and every Jacobian above is with respect to y. The
+  // basis, the cone and the metric of the projection are then those of the scaled variables.
+  Eigen::VectorXd inv_scale;
   Eigen::MatrixXd gram_;                // scratch of the orthonormalization
+  Eigen::VectorXd unscaled_;            // scratch: p = inv_scale (.) y
 
   const Eigen::VectorXd& h() const { return eval.h; }
   const Eigen::VectorXd& g() const { return eval.g; }
@@ -141,6 +146,26 @@ inline double FrobeniusNorm(const Eigen::SparseMatrix<double, Eigen::RowMajor>& 
 
 }  // namespace internal
 
+/// Component c at the scaled point y (p = inv_scale (.) y in the problem's units; an empty
+/// inv_scale means y = p): h, g and, with `jacobians`, J_h and J_g with respect to y (each
+/// column of the problem's Jacobian times its inv_scale). `scratch` holds p.
+inline EvalStatus EvaluateScaled(const Problem& problem, int c,
+                                 const Eigen::Ref<const Eigen::VectorXd>& y,
+                                 const Eigen::VectorXd& inv_scale, Eigen::VectorXd* scratch,
+                                 ComponentEvaluation* eval, bool jacobians) {
+  if (inv_scale.size() == 0) return problem.EvaluateComponentLocal(c, y, eval, jacobians);
+  if (inv_scale.size() != y.size()) return problem.EvaluateComponentLocal(c, y.head(0), eval);
+  *scratch = y.cwiseProduct(inv_scale);
+  const EvalStatus s = problem.EvaluateComponentLocal(c, *scratch, eval, jacobians);
+  if (s != EvalStatus::kOk || !jacobians) return s;
+  for (Eigen::SparseMatrix<double, Eigen::RowMajor>* J : {&eval->J_h_x, &eval->J_g_x}) {
+    double* v = J->valuePtr();
+    const int* inner = J->innerIndexPtr();
+    for (Eigen::Index p = 0; p < J->nonZeros(); ++p) v[p] *= inv_scale[inner[p]];
+  }
+  return s;
+}
+
 namespace internal {
 
 // The split, B and T for a frame whose y and eval (with Jacobians) are already set.
@@ -178,7 +203,8 @@ inline FrameStatus ReduceEqualities(const Tolerances& tol, ComponentFrame* f,
 
 }  // namespace internal
 
-/// Evaluates component c at its point y and builds J_h, the split, B and T (no active set).
+/// Evaluates component c at its point y (scaled by f->inv_scale, when set) and builds J_h, the
+/// split, B and T (no active set).
 /// The retraction calls this at each of its iterates; Linearize adds the cone.
 inline FrameStatus LinearizeEqualities(const Problem& problem, int c,
                                        const Eigen::Ref<const Eigen::VectorXd>& y,
@@ -186,7 +212,8 @@ inline FrameStatus LinearizeEqualities(const Problem& problem, int c,
                                        const FrameOptions& options = {}) {
   f->component = c;
   f->y = y;
-  if (problem.EvaluateComponentLocal(c, y, &f->eval, true) != EvalStatus::kOk) {
+  if (EvaluateScaled(problem, c, y, f->inv_scale, &f->unscaled_, &f->eval, true) !=
+      EvalStatus::kOk) {
     f->active.clear();
     f->degenerate.clear();
     return f->status = FrameStatus::kEvaluationFailed;

@@ -121,6 +121,10 @@ class ComponentProjection {
   class Workspace {
    public:
     int iterations_total = 0;  // inner iterations over the workspace's life (for statistics)
+    // Variable scaling of Project (see ComponentFrame::inv_scale; empty: none): z and y are
+    // then scaled points and the projection is the nearest point in the scaled metric.
+    // Retract takes the scaling of the frame it starts from.
+    Eigen::VectorXd project_inv_scale;
 
    private:
     friend class ComponentProjection;
@@ -143,6 +147,7 @@ class ComponentProjection {
     Eigen::VectorXd curv_at;
     bool curv_valid = false;
     ComponentEvaluation probe;
+    Eigen::VectorXd unscaled;  // scratch of Evaluate
     Eigen::SparseMatrix<double, Eigen::RowMajor> J_V;
     Eigen::VectorXd c_V;
     Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt;
@@ -202,6 +207,13 @@ class ComponentProjection {
  private:
   enum class Restoration { kMoved, kStuck, kStationary, kEvaluationFailed };
 
+  // The component at a point of this solve, in its scaled coordinates (ws->frames' scaling).
+  static EvalStatus Evaluate(const Problem& problem, int c, const Eigen::VectorXd& y,
+                             ComponentEvaluation* eval, bool jacobians, Workspace* ws) {
+    return EvaluateScaled(problem, c, y, ws->frames[0].inv_scale, &ws->unscaled, eval,
+                          jacobians);
+  }
+
   static constexpr int kMaxSlowSqp = 3;
   static constexpr double kSlowSqp = 0.9;
   static constexpr double kLeaveRestoration = 0.25;
@@ -227,7 +239,7 @@ class ComponentProjection {
     const double eps = 1.5e-8 * std::max(1.0, F.y.cwiseAbs().maxCoeff());
     for (int k = 0; k < nt; ++k) {
       ws->trial = F.y + eps * B.col(k);
-      if (problem.EvaluateComponentLocal(c, ws->trial, &ws->probe, true) != EvalStatus::kOk ||
+      if (Evaluate(problem, c, ws->trial, &ws->probe, true, ws) != EvalStatus::kOk ||
           static_cast<std::size_t>(ws->probe.J_h_x.nonZeros()) != nnz_h ||
           static_cast<std::size_t>(ws->probe.J_g_x.nonZeros()) != nnz_g)
         return;
@@ -299,6 +311,14 @@ class ComponentProjection {
       result.status = RetractionStatus::kEvaluationFailed;
       return result;
     }
+    // Every point of this solve is in the scaled coordinates of the frame it starts from.
+    const Eigen::VectorXd& inv_scale = cached != nullptr ? cached->inv_scale : ws->project_inv_scale;
+    if (inv_scale.size() != 0 && inv_scale.size() != z.size()) {
+      result.status = RetractionStatus::kEvaluationFailed;
+      return result;
+    }
+    for (ComponentFrame& f : ws->frames)
+      if (&f.inv_scale != &inv_scale) f.inv_scale = inv_scale;
     // F: the current iterate's frame (first the caller's, then the workspace's); `next`: the
     // workspace frame the trial point is evaluated into.
     const ComponentFrame* F = cached;
@@ -438,7 +458,7 @@ class ComponentProjection {
           ws->trial.noalias() += B * ws->u;
           ws->u = u_qp;
           ComponentFrame& probe = ws->frames[next];
-          bool leaves = problem.EvaluateComponentLocal(c, ws->trial, &probe.eval, false) !=
+          bool leaves = Evaluate(problem, c, ws->trial, &probe.eval, false, ws) !=
                         EvalStatus::kOk;
           for (int i = 0; i < ng && !leaves; ++i)
             leaves = ws->dropped[static_cast<std::size_t>(i)] &&
@@ -517,7 +537,7 @@ class ComponentProjection {
       const auto merit_change = [&](const Eigen::VectorXd& wt, bool jacobians) {
         have_jacobians = jacobians;
         distance_change = std::numeric_limits<double>::infinity();
-        if (problem.EvaluateComponentLocal(c, wt, &T.eval, jacobians) != EvalStatus::kOk) {
+        if (Evaluate(problem, c, wt, &T.eval, jacobians, ws) != EvalStatus::kOk) {
           have_jacobians = false;
           return std::numeric_limits<double>::infinity();
         }
@@ -567,7 +587,7 @@ class ComponentProjection {
       T.component = c;
       T.y = ws->trial;
       if (!have_jacobians &&
-          problem.EvaluateComponentLocal(c, T.y, &T.eval, true) != EvalStatus::kOk) {
+          Evaluate(problem, c, T.y, &T.eval, true, ws) != EvalStatus::kOk) {
         result.status = RetractionStatus::kEvaluationFailed;
         return result;
       }
@@ -810,7 +830,7 @@ class ComponentProjection {
             theta0 - 0.5 * (ws->c_V + ws->J_V * ws->step).squaredNorm();
         ws->trial = F->y + ws->step;
         if (predicted > 0.0 && ws->step.allFinite() &&
-            problem.EvaluateComponentLocal(c, ws->trial, &T.eval, false) == EvalStatus::kOk) {
+            Evaluate(problem, c, ws->trial, &T.eval, false, ws) == EvalStatus::kOk) {
           const double theta = internal::Theta(T.eval.h, T.eval.g);
           if (theta < theta0 && theta0 - theta >= 1e-4 * predicted) {
             *lm = std::max(*lm * 0.1, kMinLm);

@@ -28,6 +28,14 @@
 // component's diagonal block (differenced Jacobians along B_c: n_c component evaluations per
 // component and iteration), as the dense LM has: without it convergence is linear wherever the
 // residual is not zero at the solution on curved constraints.
+// Where that makes the damped model indefinite, the step is the one of the model without the
+// curvature's negative part (per component: its eigenvalues below zero removed), at the same
+// damping, rather than a larger damping (see SolveStep).
+//
+// Scaling (jacobi_scaling, on by default): the solve runs in the variables s (.) x with
+// s_j = 1 + |column j of the cost Jacobian| at the feasible start, so bases, cones, damping and
+// the retraction's metric are those of the scaled variables. The returned x, the costs, the
+// violations and every callback's point are in the problem's own units.
 //
 // Threads: num_threads > 1 linearizes, projects onto the cones and retracts the components in
 // parallel (cmc/sparse/parallel.hpp); every result is combined in component order, so the
@@ -48,6 +56,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/Eigenvalues>
 #include <Eigen/SparseCore>
 
 #include "cmc/callbacks.hpp"
@@ -72,11 +81,21 @@ inline std::string DescribeFactorFailure(const Problem& problem, int factor, Eva
 // The Subproblem of internal::RunTrustRegion for a cmc::Problem (see the file comment).
 class SparseSubproblem {
  public:
+  // inv_scale: 1 / s per entry of the flat point (empty: no scaling); see VariableScaling.
   SparseSubproblem(const Problem& problem, const TrustRegionOptions& options,
-                   const ComponentProjection& policy, int num_threads, Eigen::VectorXd* x)
-      : problem_(problem), options_(options), policy_(policy), threads_(num_threads), x_(x) {
+                   const ComponentProjection& policy, int num_threads, Eigen::VectorXd* x,
+                   const Eigen::VectorXd& inv_scale = Eigen::VectorXd())
+      : problem_(problem), options_(options), policy_(policy), threads_(num_threads), x_(x),
+        inv_scale_(inv_scale.size() == x->size() ? inv_scale
+                                                 : Eigen::VectorXd::Ones(x->size())) {
     const int C = problem.num_components();
     frames_.resize(static_cast<std::size_t>(C));
+    user_basis_.resize(static_cast<std::size_t>(C));
+    for (int c = 0; c < C; ++c) {
+      Eigen::VectorXd& inv = frames_[At(c)].inv_scale;
+      problem.GatherComponent(c, inv_scale_, &inv);
+      if ((inv.array() == 1.0).all()) inv.resize(0);  // unscaled: skip the products
+    }
     for (int c = 0; c < C; ++c)
       workspaces_.push_back(std::make_unique<ComponentProjection::Workspace>());
     points_.resize(static_cast<std::size_t>(C));
@@ -99,9 +118,17 @@ class SparseSubproblem {
   bool Linearize(Summary* summary) {
     const int C = problem_.num_components();
     const Tolerances& tol = options_.tolerances;
-    for (int c = 0; c < C; ++c) problem_.GatherComponent(c, *x_, &points_[At(c)]);
+    for (int c = 0; c < C; ++c) {
+      problem_.GatherComponent(c, *x_, &points_[At(c)]);
+      const Eigen::VectorXd& inv = frames_[At(c)].inv_scale;
+      if (inv.size() != 0) points_[At(c)].array() /= inv.array();
+    }
     ParallelFor(C, threads_, [&](int c) {
-      frame_status_c_[At(c)] = sparse::Linearize(problem_, c, points_[At(c)], tol, &frames_[At(c)]);
+      ComponentFrame& F = frames_[At(c)];
+      frame_status_c_[At(c)] = sparse::Linearize(problem_, c, points_[At(c)], tol, &F);
+      // B_c in the problem's units, diag(1/s) B_c: what the cost Jacobians multiply.
+      if (F.inv_scale.size() != 0 && F.status != FrameStatus::kEvaluationFailed)
+        user_basis_[At(c)] = F.inv_scale.asDiagonal() * F.basis;
     });
     frame_status_ = FrameStatus::kOk;
     for (int c = 0; c < C; ++c) {
@@ -167,21 +194,22 @@ class SparseSubproblem {
     }
 
     // The step QP's rows: every inequality in tangent coordinates, b = -max(g, 0) so that
-    // theta = 0 is feasible. Degenerate rows, and inactive rows whose boundary meets the
-    // component at a shallow angle, are left out as in the dense path (Cmc::InequalityRows).
+    // theta = 0 is feasible. Degenerate rows are left out as in the dense path
+    // (Cmc::InequalityRows); inactive rows are kept whatever their angle to the component (the
+    // dense path drops those with a sine below kMinStepRowSine). In the scaled variables a
+    // perfectly transversal torque limit can have a sine far below it (its torque is tied to
+    // weakly scaled wrenches), and a row left out is crossed at first order and put back by the
+    // retraction, unseen by the model: the (5, 10) chain stalled at cost 460 with the dense
+    // path's rule and reached a stationary point with this one.
     for (int c = 0; c < C; ++c) {
       const ComponentFrame& F = frames_[At(c)];
       QpBlock& blk = qp_blocks_[At(c)];
       blk.rows = F.tangent_rows;
       blk.lower = -F.eval.g.cwiseMax(0.0);
       for (int i : F.degenerate) blk.rows.row(i).setZero();
-      for (Eigen::Index i = 0; i < F.eval.g.size(); ++i) {
-        if (F.eval.g[i] > 0.0 && F.tangent_rows.row(i).norm() <
-                                     cmc::internal::kMinStepRowSine * F.gradient_norms[i])
-          blk.rows.row(i).setZero();
-      }
     }
     const bool curvature = options_.constraint_curvature;
+    for (Curvature& w : curvature_) w.has_negative = false;
     if (curvature) ParallelFor(C, threads_, [&](int c) { SubtractCurvature(c); });
     // The unit of the damping, max(1, max |diag A|), before convexification (as the dense
     // path's).
@@ -200,6 +228,23 @@ class SparseSubproblem {
       });
     }
     WriteValues();
+    // The model without the curvature's negative part (positive semidefinite): A + sum_c of
+    // the components' -min(K_c, 0) on their diagonal blocks.
+    has_fallback_ = false;
+    triplets_.clear();
+    for (int c = 0; c < C; ++c) {
+      const Curvature& w = curvature_[At(c)];
+      if (!w.has_negative) continue;
+      has_fallback_ = true;
+      for (int j = 0; j < size_[At(c)]; ++j)
+        for (int i = 0; i < size_[At(c)]; ++i)
+          triplets_.emplace_back(offset_[At(c)] + i, offset_[At(c)] + j, w.negative_part(i, j));
+    }
+    if (has_fallback_) {
+      Eigen::SparseMatrix<double> S(n_, n_);
+      S.setFromTriplets(triplets_.begin(), triplets_.end());
+      A_fallback_ = A_ + S;
+    }
     return true;
   }
 
@@ -213,9 +258,19 @@ class SparseSubproblem {
   double point_norm() const { return x_->norm(); }
   int tangent_size() const { return n_; }
 
+  // The damped step QP on the model A. Where A + lambda I is indefinite (the constraints'
+  // curvature has directions of negative curvature that the cost's Gauss-Newton part does not
+  // cover), the step is that of the model without the negative curvature, at the same lambda:
+  // raising lambda until A + lambda I is definite instead would shrink every step, also along
+  // the directions of small positive curvature (a stiff cost's valley), to a gradient step.
+  // The prediction stays that of A, which is the more accurate model and only larger.
   QpInfo SolveStep(double lambda) {
     H_ = A_;
     for (int i = 0; i < n_; ++i) H_.valuePtr()[diag_[At(i)]] += lambda;
+    QpInfo info = qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
+    if (info.status != QpStatus::kIndefinite || !has_fallback_) return info;
+    H_ = A_fallback_;
+    for (int i = 0; i < n_; ++i) H_.coeffRef(i, i) += lambda;
     return qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
   }
   double Predicted() const {
@@ -233,12 +288,17 @@ class SparseSubproblem {
     ParallelFor(C, threads_, [&](int c) {
       const ComponentFrame& F = frames_[At(c)];
       const Eigen::VectorXd v = ToAmbient(F, theta_.segment(offset_[At(c)], size_[At(c)]));
-      results_[At(c)] =
-          policy_.Retract(problem_, F, v, &moved_[At(c)], workspaces_[At(c)].get());
-      // |y_c - x_c - v_c|^2, kept per component for the sum below.
-      normal_c_[At(c)] = results_[At(c)].ok()
-                             ? (moved_[At(c)] - F.y - v).squaredNorm()
-                             : 0.0;
+      Eigen::VectorXd& y = moved_[At(c)];
+      results_[At(c)] = policy_.Retract(problem_, F, v, &y, workspaces_[At(c)].get());
+      // |y_c - x_c - v_c|^2 in the problem's units, kept per component for the sum below.
+      normal_c_[At(c)] = 0.0;
+      if (!results_[At(c)].ok()) return;
+      if (F.inv_scale.size() == 0) {
+        normal_c_[At(c)] = (y - F.y - v).squaredNorm();
+      } else {
+        normal_c_[At(c)] = (y - F.y - v).cwiseProduct(F.inv_scale).squaredNorm();
+        y.array() *= F.inv_scale.array();  // back to the problem's units
+      }
     });
     RetractionResult all;
     double normal2 = 0.0;
@@ -251,8 +311,9 @@ class SparseSubproblem {
     const std::vector<int>& free = problem_.free_variables();
     for (std::size_t i = 0; i < free.size(); ++i) {
       const std::size_t b = static_cast<std::size_t>(C) + i;
-      y_.segment(problem_.variable_offset(free[i]), size_[b]) +=
-          theta_.segment(offset_[b], size_[b]);
+      const int o = problem_.variable_offset(free[i]);
+      y_.segment(o, size_[b]) +=
+          theta_.segment(offset_[b], size_[b]).cwiseProduct(inv_scale_.segment(o, size_[b]));
     }
     return all;
   }
@@ -398,10 +459,15 @@ class SparseSubproblem {
         grad_.segment(problem_.variable_offset(info.variables[j]), J.cols()).noalias() +=
             J.transpose() * r;
         if (blk < C) {
+          const Eigen::MatrixXd& B = frames_[At(blk)].inv_scale.size() != 0
+                                         ? user_basis_[At(blk)]
+                                         : frames_[At(blk)].basis;
           RB_.middleCols(col, size_[At(blk)]).noalias() +=
-              J * frames_[At(blk)].basis.middleRows(L.row_in_block[j], J.cols());
+              J * B.middleRows(L.row_in_block[j], J.cols());
         } else {
-          RB_.middleCols(col, size_[At(blk)]) += J;
+          RB_.middleCols(col, size_[At(blk)]) +=
+              J * inv_scale_.segment(problem_.variable_offset(info.variables[j]), J.cols())
+                      .asDiagonal();
         }
       }
       std::size_t pk = 0;
@@ -451,24 +517,39 @@ class SparseSubproblem {
     if (nt == 0 || F.eval.h.size() + F.eval.g.size() == 0) return;
     Curvature& w = curvature_[At(c)];
     problem_.GatherComponent(c, grad_, &w.grad);
+    if (F.inv_scale.size() != 0) w.grad.array() *= F.inv_scale.array();  // d f / d y
     EstimateEqualityMultipliers(F, w.grad, &w.nu);
     const Eigen::VectorXd base = F.eval.J_h_x.transpose() * w.nu + F.eval.J_g_x.transpose() * mu;
     const double eps = 1.5e-8 * std::max(1.0, F.y.cwiseAbs().maxCoeff());
     w.CB.resize(F.y.size(), nt);
     for (int k = 0; k < nt; ++k) {
       w.trial = F.y + eps * F.basis.col(k);
-      if (problem_.EvaluateComponentLocal(c, w.trial, &w.probe, true) != EvalStatus::kOk) return;
+      if (EvaluateScaled(problem_, c, w.trial, F.inv_scale, &w.unscaled, &w.probe, true) !=
+          EvalStatus::kOk)
+        return;
       w.CB.col(k) =
           (w.probe.J_h_x.transpose() * w.nu + w.probe.J_g_x.transpose() * mu - base) / eps;
     }
     TransposeProduct(F.basis, w.CB, &w.M);
     if (!w.M.allFinite()) return;
-    pair_values_[At(c)] -= 0.5 * (w.M + w.M.transpose());
+    w.K = -0.5 * (w.M + w.M.transpose());  // the curvature block of the model
+    pair_values_[At(c)] += w.K;
+    // Its negative part, -min(K, 0) (eigenvalues below zero, sign flipped): added back, it
+    // leaves the model's Gauss-Newton part and the positive curvature (the step QP's fallback
+    // when the model is indefinite; see SolveStep).
+    w.eig.compute(w.K);
+    const Eigen::VectorXd& ev = w.eig.eigenvalues();
+    if (w.eig.info() != Eigen::Success || !(ev.minCoeff() < 0.0)) return;
+    const Eigen::MatrixXd& V = w.eig.eigenvectors();
+    w.negative_part.noalias() = V * (-ev.cwiseMin(0.0)).asDiagonal() * V.transpose();
+    w.has_negative = true;
   }
 
   struct Curvature {  // scratch of SubtractCurvature, one per component
-    Eigen::VectorXd grad, nu, trial;
-    Eigen::MatrixXd CB, M;
+    Eigen::VectorXd grad, nu, trial, unscaled;
+    Eigen::MatrixXd CB, M, K, negative_part;
+    Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig;
+    bool has_negative = false;
     ComponentEvaluation probe;
   };
 
@@ -492,8 +573,10 @@ class SparseSubproblem {
   const ComponentProjection& policy_;
   const int threads_;
   Eigen::VectorXd* x_;
+  const Eigen::VectorXd inv_scale_;  // 1 / s over the flat point (ones: unscaled)
 
   std::vector<ComponentFrame> frames_;
+  std::vector<Eigen::MatrixXd> user_basis_;  // diag(1/s_c) B_c (scaled components only)
   std::vector<std::unique_ptr<ComponentProjection::Workspace>> workspaces_;  // not movable
   std::vector<Eigen::VectorXd> points_, moved_, theta_c_;
   std::vector<QpStatus> cone_status_;
@@ -515,7 +598,9 @@ class SparseSubproblem {
   Eigen::MatrixXd RB_;
 
   CostEvaluation costs_, costs_y_;
-  Eigen::SparseMatrix<double> A_, H_;
+  Eigen::SparseMatrix<double> A_, H_, A_fallback_;
+  std::vector<Eigen::Triplet<double>> triplets_;
+  bool has_fallback_ = false;
   Eigen::VectorXd d_, theta_cone_, theta_, y_, grad_;
   std::vector<QpBlock> qp_blocks_;
   std::vector<FlagList<Dynamic>> working_;
@@ -533,6 +618,15 @@ class LevenbergMarquardt {
   TrustRegionOptions options;
   ComponentProjection retraction;
   int num_threads = 1;  // components in parallel (1: the calling thread only)
+  // Scale each variable entry by s_j = 1 + |column j of the cost Jacobian| at the feasible
+  // start (Jacobi scaling, as Ceres scales its linear solves), for the whole solve: the tangent
+  // bases, the cones, the damping and the retraction's metric are those of the scaled
+  // variables s (.) x. A stiff cost (a collocation defect with a small sigma) then gets
+  // coordinates in which the retraction's correction hardly moves its variables, so its
+  // valley stays straight; without it the correction, orthogonal in the problem's units,
+  // bends the valley and the steps become short. The gradient test is on the scaled
+  // projected gradient.
+  bool jacobi_scaling = true;
 
   template <class... Callbacks>
   Summary Solve(const Problem& problem, Eigen::VectorXd* x, Callbacks&&... callbacks) const {
@@ -563,13 +657,38 @@ class LevenbergMarquardt {
       summary.total_time_s = clock.seconds();
       return summary;
     }
-    internal::SparseSubproblem sub(problem, options, policy, num_threads, x);
+    Eigen::VectorXd inv_scale;
+    if (jacobi_scaling && !JacobiScaling(problem, *x, &inv_scale)) {
+      summary.termination = TerminationType::kEvaluationFailed;
+      summary.message = "the cost at the feasible start cannot be evaluated";
+      summary.total_time_s = clock.seconds();
+      return summary;
+    }
+    internal::SparseSubproblem sub(problem, options, policy, num_threads, x, inv_scale);
     Summary out = cmc::internal::RunTrustRegion(options, &sub, &summary, clock, callbacks...);
     out.tangent_dimension = sub.tangent_size();
     return out;
   }
 
  private:
+  /// 1 / s with s_j = 1 + |column j of the cost Jacobian at x| (jacobi_scaling).
+  static bool JacobiScaling(const Problem& problem, const Eigen::VectorXd& x,
+                            Eigen::VectorXd* inv_scale) {
+    CostEvaluation costs;
+    if (problem.EvaluateCosts(x, &costs, true) != EvalStatus::kOk) return false;
+    Eigen::VectorXd col2 = Eigen::VectorXd::Zero(x.size());
+    for (int k = 0; k < costs.num_costs(); ++k) {
+      const FactorInfo& info = problem.factor(problem.costs()[static_cast<std::size_t>(k)].factor);
+      for (std::size_t b = 0; b < info.variables.size(); ++b) {
+        const auto J = costs.JacobianBlock(k, static_cast<int>(b));
+        col2.segment(problem.variable_offset(info.variables[b]), J.cols()) +=
+            J.colwise().squaredNorm().transpose();
+      }
+    }
+    *inv_scale = (1.0 + col2.array().sqrt()).inverse().matrix();
+    return inv_scale->allFinite();
+  }
+
   // x0 finite, every component feasible or projected onto its set (components in parallel).
   bool PrepareStart(const Problem& problem, const ComponentProjection& policy, Eigen::VectorXd* x,
                     Summary* summary, const cmc::internal::Stopwatch& clock) const {
