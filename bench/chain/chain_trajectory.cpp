@@ -130,6 +130,9 @@ bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*
   row->iterations = s.iterations;
   row->time_s = s.total_time_s;
   row->time_per_iteration_s = s.total_time_s / std::max(s.iterations, 1);
+  row->linearize_time_s = s.linearize_time_s;
+  row->step_time_s = s.step_time_s;
+  row->retract_time_s = s.retraction_time_s;
   row->cost = s.final_cost;
   row->max_violation = c.problem.MaxViolation(x);
   row->max_iterate_violation = worst;
@@ -256,6 +259,11 @@ int main(int argc, char** argv) {
               Number(row.time_s).c_str(), Number(row.time_per_iteration_s).c_str(),
               Number(row.cost).c_str(), Number(row.max_violation).c_str(),
               Number(row.max_iterate_violation).c_str());
+  if (row.linearize_time_s) {
+    std::printf("%s: time in linearizations %s s, step QPs %s s, retractions %s s\n",
+                row.solver.c_str(), Number(row.linearize_time_s).c_str(),
+                Number(row.step_time_s).c_str(), Number(row.retract_time_s).c_str());
+  }
 
   if (!a.json.empty()) {
     std::FILE* f = std::fopen(a.json.c_str(), "w");

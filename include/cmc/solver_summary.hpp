@@ -102,6 +102,12 @@ struct Summary {
   int inexact_retractions = 0;        // feasible, but the projection did not settle
   double projection_time_s = 0.0;     // feasible start
   double total_time_s = 0.0;          // everything, the feasible start included
+  // Where the iterations' time went (the trust-region drivers; 0 for GradientDescent):
+  // linearizations (constraints, bases, cones, cost Jacobians, the model), step QPs, and
+  // retractions with the cost at their result.
+  double linearize_time_s = 0.0;
+  double step_time_s = 0.0;
+  double retraction_time_s = 0.0;
 
   static constexpr double kNotComputed = std::numeric_limits<double>::quiet_NaN();
 
@@ -174,6 +180,11 @@ struct Summary {
     line("failed retractions", "%d", failed_retractions);
     line("inexact retractions", "%d", inexact_retractions);
     line("feasible start time s", "%.6f", projection_time_s);
+    if (linearize_time_s + step_time_s + retraction_time_s > 0.0) {
+      line("linearize time s", "%.6f", linearize_time_s);
+      line("step time s", "%.6f", step_time_s);
+      line("retraction time s", "%.6f", retraction_time_s);
+    }
     line("total time s", "%.6f", total_time_s);
     return out;
   }

@@ -146,10 +146,12 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
   auto finish = [&](TerminationType t) {
     return Finish(summary, t, sub->cost(), sub->gradient_norm(), clock);
   };
+  double t0 = clock.seconds();
   if (!sub->Linearize(summary)) {
     summary->total_time_s = clock.seconds();
     return std::move(*summary);
   }
+  summary->linearize_time_s += clock.seconds() - t0;
   summary->initial_cost = sub->cost();
   IterationSummary row = StartRow(*summary, sub->cost(), sub->gradient_norm(), clock);
   if (!InvokeCallbacks(row, sub->point(), callbacks...)) return finish(TerminationType::kUserStop);
@@ -174,7 +176,9 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
     }
 
     // Damped step QP; theta = 0 is feasible (g >= 0 up to the feasibility tolerance).
+    t0 = clock.seconds();
     const QpInfo qp = sub->SolveStep(lambda);
+    summary->step_time_s += clock.seconds() - t0;
     // A + lambda I not positive definite, or a step whose KKT certificate failed (rare:
     // badly conditioned data): more damping fixes both.
     if (qp.status == QpStatus::kIndefinite || qp.status == QpStatus::kNumericalFailure) {
@@ -189,6 +193,7 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
       return finish(TerminationType::kQpFailed);
     }
     const double predicted = sub->Predicted();
+    t0 = clock.seconds();
     const RetractionResult r = sub->Retract();
     ++summary->retractions;
     inner += r.iterations;
@@ -203,6 +208,7 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
     } else {
       ++summary->failed_retractions;
     }
+    summary->retraction_time_s += clock.seconds() - t0;
     const double f = sub->cost();
     // Near a minimizer a Newton step's predicted decrease sinks below f's round-off, where
     // rho is noise: such a step is taken when f did not rise beyond what round-off and the
@@ -258,11 +264,13 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
     const double gnorm_old = sub->gradient_norm();
     sub->Accept();
     ++summary->iterations;
+    t0 = clock.seconds();
     if (!sub->Linearize(summary)) {
       summary->final_cost = f_new;
       summary->total_time_s = clock.seconds();
       return std::move(*summary);
     }
+    summary->linearize_time_s += clock.seconds() - t0;
     row.cost = sub->cost();
     row.cost_change = f_old - sub->cost();
     row.gradient_norm = sub->gradient_norm();
