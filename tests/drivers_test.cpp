@@ -172,6 +172,60 @@ TEST_CASE("LM on a product: the coupled pair converges, every iterate feasible",
   CHECK(std::abs(g.final_cost - s.final_cost) < 1e-9);
 }
 
+namespace {
+
+// Two half-sphere springs over x = [p; q] for a Product of two half-spheres.
+struct TwoSprings {
+  static constexpr int kInputSize = 6, kOutputSize = 6;
+  Vector<3> tp, tq;
+  template <class T>
+  bool operator()(const Vector<6, T>& x, Vector<6, T>& r) const {
+    r.template head<3>() = x.template head<3>() - tp.cast<T>();
+    r.template tail<3>() = x.template tail<3>() - tq.cast<T>();
+    return true;
+  }
+};
+
+// The Summary's multipliers: grad f = J_h^T nu + J_g^T mu, checked against the closed form.
+// p pulled to (0.3, 0.4, -2) ends on the equator at (0.6, 0.8, 0): grad f = (0.3, 0.4, 2) =
+// 0.25 (1.2, 1.6, 0) + 2 (0, 0, 1), so nu = 0.25 and mu = 2 (active). q pulled to (0, 0, 2)
+// ends at the pole: grad f = (0, 0, -1) = -0.5 (0, 0, 2), so nu = -0.5 and mu = 0.
+void CheckMultipliers(const cmc::Summary& s, const std::vector<double>& nu,
+                      const std::vector<double>& mu) {
+  INFO(s.FullReport());
+  CHECK(cmc_test::AtSolution(s));
+  REQUIRE(s.equality_multipliers.size() == nu.size());
+  REQUIRE(s.inequality_multipliers.size() == mu.size());
+  for (std::size_t i = 0; i < nu.size(); ++i)
+    CHECK(std::abs(s.equality_multipliers[i] - nu[i]) < 1e-6);
+  for (std::size_t i = 0; i < mu.size(); ++i)
+    CHECK(std::abs(s.inequality_multipliers[i] - mu[i]) < 1e-6);
+}
+
+}  // namespace
+
+TEST_CASE("every driver reports the KKT multipliers (closed form)", "[gd][newton][lm][kkt]") {
+  const auto hs = cmc_test::MakeHalfSphere();
+  const Vector<3> tp(0.3, 0.4, -2.0), tq(0.0, 0.0, 2.0);
+  const auto one = cmc::SumOfSquares{Spring{tp}};
+  Vector<3> x(0, 0, 1);
+  CheckMultipliers(cmc::LevenbergMarquardt<>{}.Solve(hs, one, &x), {0.25}, {2.0});
+  x = Vector<3>(0, 0, 1);
+  CheckMultipliers(cmc::TrustRegionNewton<>{}.Solve(hs, one, &x), {0.25}, {2.0});
+  x = Vector<3>(0, 0, 1);
+  cmc::GradientDescent<> gd;
+  gd.options.gradient_tolerance = 1e-9;
+  CheckMultipliers(gd.Solve(hs, one, &x), {0.25}, {2.0});
+  CHECK((x - Vector<3>(0.6, 0.8, 0.0)).norm() < 1e-6);
+
+  // A product stacks its factors' rows: equalities [p, q], inequalities [p, q].
+  const cmc::Product p{hs, hs};
+  Vector<6> y;
+  y << 0, 0, 1, 0.6, 0, 0.8;
+  CheckMultipliers(cmc::LevenbergMarquardt<>{}.Solve(p, cmc::SumOfSquares{TwoSprings{tp, tq}}, &y),
+                   {0.25, -0.5}, {2.0, 0.0});
+}
+
 TEST_CASE("trust-region drivers: bad input gives statuses", "[newton][lm][bad-input]") {
   const auto m = cmc_test::MakeHalfSphere();
   Vector<3> x(0, 0, 1);

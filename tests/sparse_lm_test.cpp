@@ -153,6 +153,18 @@ TEST_CASE("sparse LM reaches the dense LM's minimizer on the same problem", "[sp
   // p_1's target lies below the axis and the springs do not lift it: its inequality is active.
   CHECK(std::abs(x[3]) < 1e-9);
   CHECK(s.active_set.size() == 1);
+  // The multipliers, per component in component order, are the dense ones (its rows stack
+  // the points in the same order).
+  REQUIRE(s.equality_multipliers.size() == kPoints);
+  REQUIRE(s.inequality_multipliers.size() == kPoints);
+  REQUIRE(sd.equality_multipliers.size() == kPoints);
+  for (int i = 0; i < kPoints; ++i) {
+    const std::size_t k = static_cast<std::size_t>(i);
+    CHECK(std::abs(s.equality_multipliers[k] - sd.equality_multipliers[k]) < 1e-6);
+    CHECK(std::abs(s.inequality_multipliers[k] - sd.inequality_multipliers[k]) < 1e-6);
+  }
+  CHECK(s.inequality_multipliers[1] > 0.0);  // the active row
+  CHECK(s.inequality_multipliers[0] == 0.0);
 }
 
 TEST_CASE("sparse LM: the closed-form projection onto upper half circles", "[sparse][lm]") {

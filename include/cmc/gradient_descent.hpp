@@ -126,7 +126,9 @@ class GradientDescent {
       num_active = static_cast<int>(summary.active_set.size());
       return true;
     };
+    // Every call follows a successful linearize() at *x.
     auto finish = [&](TerminationType t) {
+      internal::StoreMultipliers(manifold, &frame, grad, &summary);
       return internal::Finish(&summary, t, f, theta.norm(), clock);
     };
 

@@ -391,6 +391,21 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     }
   }
 
+  /// Writes the frame's equality multipliers (EstimateEqualityMultipliers) into rows
+  /// [row, row + nh) of *nu (pre-sized).
+  template <class NuVec>
+  void EqualityMultipliers(const Frame& frame, int row, NuVec* nu) const {
+    if constexpr (kNumEqualities != 0) {
+      if (frame.equality_multipliers.size() == num_equalities_) {
+        nu->segment(row, num_equalities_) = frame.equality_multipliers;
+      } else {
+        nu->segment(row, num_equalities_).setZero();
+      }
+    } else {
+      (void)frame, (void)row, (void)nu;
+    }
+  }
+
   /// Appends the indices of the active inequalities (the cone's and the degenerate ones, in
   /// increasing order), offset by `offset`.
   template <class Out>

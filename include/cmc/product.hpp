@@ -88,6 +88,8 @@ class Euclidean {
   }
   template <class MuVec>
   void InequalityMultipliers(const Frame&, int, MuVec*) const {}
+  template <class NuVec>
+  void EqualityMultipliers(const Frame&, int, NuVec*) const {}
   template <class Policy>
   RetractionResult Retract(const Policy&, const Frame& frame, const Point& v, Point* y) const {
     RetractionResult r;
@@ -147,6 +149,7 @@ inline void Merge(QpInfo* total, const QpInfo& part) {
 struct Offsets {
   int ambient = 0;
   int tangent = 0;
+  int equality = 0;
   int inequality = 0;
 };
 
@@ -284,6 +287,12 @@ class Composite {
   void InequalityMultipliers(const F& frame, int row, MuVec* mu) const {
     self().ForEach([&](auto i, const auto& m, const Offsets& o) {
       m.InequalityMultipliers(Derived::Get(frame, i), row + o.inequality, mu);
+    });
+  }
+  template <class F, class NuVec>
+  void EqualityMultipliers(const F& frame, int row, NuVec* nu) const {
+    self().ForEach([&](auto i, const auto& m, const Offsets& o) {
+      m.EqualityMultipliers(Derived::Get(frame, i), row + o.equality, nu);
     });
   }
 
@@ -425,6 +434,7 @@ class Product : public internal::Composite<Product<Ms...>> {
     ((fn(std::integral_constant<std::size_t, I>{}, std::get<I>(factors_), o),
       o.ambient += std::get<I>(factors_).ambient_size(),
       o.tangent += std::get<I>(factors_).tangent_size(),
+      o.equality += std::get<I>(factors_).num_equalities(),
       o.inequality += std::get<I>(factors_).num_inequalities()),
      ...);
   }
@@ -499,6 +509,7 @@ class Power : public internal::Composite<Power<M, K>> {
       fn(i, factors_[i], o);
       o.ambient += factors_[i].ambient_size();
       o.tangent += factors_[i].tangent_size();
+      o.equality += factors_[i].num_equalities();
       o.inequality += factors_[i].num_inequalities();
     }
   }

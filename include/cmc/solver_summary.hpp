@@ -7,6 +7,7 @@
 //   if (summary.IsSolutionUsable()) use(x);   // x is feasible whenever this is true
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -90,6 +91,14 @@ struct Summary {
   // Active inequalities at the final point (global indices). Up to 32 are kept inside the
   // Summary, so that a solve on fixed-size CMCs makes no heap allocation.
   SmallVector<int, 32> active_set;
+  // Lagrange multipliers at the final point, for grad f = J_h^T nu + J_g^T mu with mu >= 0 (the
+  // rows g >= 0; mu_i = 0 off the active set), one per constraint row in the order of the
+  // Summary's indices (equalities, then inequalities, as the CMC or Problem stacks them).
+  // Estimates from the last linearization: mu from the cone projection of -B^T grad f, nu by
+  // least squares on grad f - J_g^T mu; they satisfy the KKT conditions to the stationarity
+  // reached (gradient_norm). Empty when the solve ended before a feasible point was linearized.
+  SmallVector<double, 32> equality_multipliers;
+  SmallVector<double, 32> inequality_multipliers;
   int tangent_dimension = 0;
   double start_violation = kNotComputed;  // of x0 as given
   bool start_projected = false;           // x0 was projected onto M first
@@ -170,6 +179,15 @@ struct Summary {
       for (int i : active_set) act += " " + std::to_string(i);
     }
     line("active set", "%s", act.c_str());
+    if (!equality_multipliers.empty() || !inequality_multipliers.empty()) {
+      double nu = 0.0, mu = 0.0;
+      for (double v : equality_multipliers) nu = std::max(nu, std::abs(v));
+      for (double v : inequality_multipliers) mu = std::max(mu, v);
+      char counts[128];
+      std::snprintf(counts, sizeof counts, "%zu equality (max |nu| %.3g), %zu inequality (max mu %.3g)",
+                    equality_multipliers.size(), nu, inequality_multipliers.size(), mu);
+      line("multipliers", "%s", counts);
+    }
     value("start violation", "%.3g", start_violation);
     line("start projected", "%s", start_projected ? "yes" : "no");
     if (start_projected) line("projection iterations", "%d", projection_iterations);

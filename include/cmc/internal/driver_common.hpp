@@ -247,6 +247,24 @@ inline IterationSummary StartRow(const Summary& summary, double f, double gradie
 
 // Fills the final fields of the summary and moves it out (the driver returns right after; a
 // copy would allocate for the message and a long active set).
+// Summary::equality_multipliers and inequality_multipliers at a frame whose cone projection of
+// -B^T grad is done (grad: the cost's ambient gradient there). No heap use for fixed sizes.
+template <class M>
+void StoreMultipliers(const M& manifold, typename M::Frame* frame,
+                      const typename M::Point& grad, Summary* summary) {
+  manifold.EstimateEqualityMultipliers(frame, grad);
+  Vector<M::kNumEqualities> nu;
+  nu.setZero(manifold.num_equalities());
+  manifold.EqualityMultipliers(*frame, 0, &nu);
+  Vector<M::kNumInequalities> mu;
+  mu.setZero(manifold.num_inequalities());
+  manifold.InequalityMultipliers(*frame, 0, &mu);
+  summary->equality_multipliers.clear();
+  for (Eigen::Index i = 0; i < nu.size(); ++i) summary->equality_multipliers.push_back(nu[i]);
+  summary->inequality_multipliers.clear();
+  for (Eigen::Index i = 0; i < mu.size(); ++i) summary->inequality_multipliers.push_back(mu[i]);
+}
+
 inline Summary Finish(Summary* summary, TerminationType t, double f, double gradient_norm,
                       const Stopwatch& clock) {
   summary->termination = t;

@@ -138,12 +138,15 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
 //   RetractionResult Retract()         y = R_x(B theta)
 //   EvalStatus Decrease(double* f_new, double* actual)   f(y) and f(x) - f(y)
 //   double normal_motion(), step_norm()   |y - x - B theta|, |y - x|
+//   void StoreMultipliers(Summary*)    the KKT multiplier estimates at x
 //   void Accept()                      x = y (the next Linearize is at y)
 //   double point_norm(); const P& point()
 template <class Sub, class... Callbacks>
 Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* summary,
                        const Stopwatch& clock, Callbacks&&... callbacks) {
+  // Every call follows a successful Linearize at the current point.
   auto finish = [&](TerminationType t) {
+    sub->StoreMultipliers(summary);
     return Finish(summary, t, sub->cost(), sub->gradient_norm(), clock);
   };
   double t0 = clock.seconds();
@@ -342,6 +345,9 @@ class DenseSubproblem {
   }
 
   double cost() const { return f_; }
+  void StoreMultipliers(Summary* summary) {
+    cmc::internal::StoreMultipliers(manifold_, &frame_, grad_, summary);
+  }
   double gradient_norm() const { return theta_cone_.norm(); }
   double cost_gradient_norm() const { return grad_.norm(); }
   double scale() const { return scale_; }

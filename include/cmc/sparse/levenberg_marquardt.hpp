@@ -41,8 +41,9 @@
 // parallel (cmc/sparse/parallel.hpp); every result is combined in component order, so the
 // answer is bitwise the same for any num_threads.
 //
-// Active set in the Summary: an inequality of component c, row i of its g, has the index
-// (number of inequality rows of components 0..c-1) + i.
+// Active set and multipliers in the Summary: an inequality of component c, row i of its g, has
+// the index (number of inequality rows of components 0..c-1) + i; an equality row likewise
+// among the equality rows.
 #pragma once
 
 #include <algorithm>
@@ -249,6 +250,29 @@ class SparseSubproblem {
   }
 
   double cost() const { return f_; }
+  // Per component, in component order (the active set's order): mu from the cone projection of
+  // -B_c^T grad f, nu by least squares (the same in scaled and unscaled variables at a KKT
+  // point, since both sides scale alike).
+  void StoreMultipliers(Summary* summary) {
+    summary->equality_multipliers.clear();
+    summary->inequality_multipliers.clear();
+    Eigen::VectorXd grad, nu;
+    for (int c = 0; c < problem_.num_components(); ++c) {
+      const ComponentFrame& F = frames_[At(c)];
+      problem_.GatherComponent(c, grad_, &grad);
+      if (F.inv_scale.size() != 0) grad.array() *= F.inv_scale.array();
+      EstimateEqualityMultipliers(F, grad, &nu);
+      for (Eigen::Index i = 0; i < nu.size(); ++i) summary->equality_multipliers.push_back(nu[i]);
+      const std::size_t start = summary->inequality_multipliers.size();
+      for (Eigen::Index i = 0; i < F.eval.g.size(); ++i)
+        summary->inequality_multipliers.push_back(0.0);
+      for (std::size_t k = 0; k < F.active.size() &&
+                              static_cast<Eigen::Index>(k) < F.cone_multipliers.size();
+           ++k)
+        summary->inequality_multipliers[start + static_cast<std::size_t>(F.active[k])] =
+            F.cone_multipliers[static_cast<Eigen::Index>(k)];
+    }
+  }
   double gradient_norm() const { return theta_cone_.norm(); }
   double cost_gradient_norm() const { return grad_norm_; }
   double scale() const { return scale_; }
