@@ -226,6 +226,46 @@ TEST_CASE("every driver reports the KKT multipliers (closed form)", "[gd][newton
                    {0.25, -0.5}, {2.0, 0.0});
 }
 
+TEST_CASE("option presets: Fast stops sooner, Tight reaches its tolerances", "[gd][lm][presets]") {
+  // The half-sphere pulled below the equator: nonzero residual, an active inequality.
+  const auto hs = cmc_test::MakeHalfSphere();
+  const auto cost = cmc::SumOfSquares{Spring{Vector<3>(0.3, 0.4, -2.0)}};
+  const Vector<3> x0(0, 0, 1), xs(0.6, 0.8, 0.0);
+  auto run_lm = [&](const cmc::TrustRegionOptions& o, Vector<3>* x) {
+    cmc::LevenbergMarquardt<> lm;
+    lm.options = o;
+    *x = x0;
+    return lm.Solve(hs, cost, x);
+  };
+  Vector<3> xf, xd, xt;
+  const cmc::Summary fast = run_lm(cmc::TrustRegionOptions::Fast(), &xf);
+  const cmc::Summary dflt = run_lm(cmc::TrustRegionOptions{}, &xd);
+  const cmc::Summary tight = run_lm(cmc::TrustRegionOptions::Tight(), &xt);
+  INFO(fast.FullReport() << dflt.FullReport() << tight.FullReport());
+  REQUIRE(fast.converged());
+  REQUIRE(tight.converged());
+  CHECK(fast.gradient_norm <= 1e-6);
+  CHECK(tight.gradient_norm <= 1e-12);
+  CHECK(fast.iterations <= dflt.iterations);
+  CHECK(tight.max_violation <= 1e-12);
+  CHECK((xt - xs).norm() < 1e-9);
+
+  auto run_gd = [&](const cmc::GradientDescent<>::Options& o, Vector<3>* x) {
+    cmc::GradientDescent<> gd;
+    gd.options = o;
+    *x = x0;
+    return gd.Solve(hs, cost, x);
+  };
+  const cmc::Summary gfast = run_gd(cmc::GradientDescent<>::Options::Fast(), &xf);
+  const cmc::Summary gdflt = run_gd(cmc::GradientDescent<>::Options{}, &xd);
+  INFO(gfast.FullReport() << gdflt.FullReport());
+  REQUIRE(gfast.converged());
+  REQUIRE(gdflt.converged());
+  CHECK(gfast.gradient_norm <= 1e-6);
+  CHECK(gdflt.gradient_norm <= 1e-10);  // the same default as the trust-region drivers
+  CHECK(gfast.iterations <= gdflt.iterations);
+}
+
 TEST_CASE("trust-region drivers: bad input gives statuses", "[newton][lm][bad-input]") {
   const auto m = cmc_test::MakeHalfSphere();
   Vector<3> x(0, 0, 1);

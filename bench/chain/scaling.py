@@ -87,7 +87,7 @@ def main():
         by_chain.setdefault((links, knots), {})[(r["solver"], r["threads"])] = r
     for (links, knots), rs in by_chain.items():
         c1, c2, ip = rs.get(("cmc", 1)), rs.get(("cmc", 2)), rs.get(("ipopt", 1))
-        parts = [f"({links}, {knots}):"]
+        parts = []
         if c1 and ip and c1["time_s"] and ip["time_s"]:
             parts.append(f"IPOPT time / cmc time = {ip['time_s'] / c1['time_s']:.3g}")
             if c1["time_per_iteration_s"] and ip["time_per_iteration_s"]:
@@ -95,22 +95,28 @@ def main():
                              f"{ip['time_per_iteration_s'] / c1['time_per_iteration_s']:.3g}")
             parts.append(f"cost cmc {c1['cost']:.8g} vs IPOPT {ip['cost']:.8g}")
         if c1 and c2:
-            lr1 = (c1["linearize_time_s"] or 0.0) + (c1["retract_time_s"] or 0.0)
-            lr2 = (c2["linearize_time_s"] or 0.0) + (c2["retract_time_s"] or 0.0)
+            # Per trial (accepted and rejected steps), so that runs cut by the time limit at
+            # different points compare too.
+            def per_trial(r):
+                trials = (r["iterations"] or 0) + int(r.get("rejected_steps", 0))
+                lr = (r["linearize_time_s"] or 0.0) + (r["retract_time_s"] or 0.0)
+                return lr / max(trials, 1)
             same = c1["iterations"] == c2["iterations"] and c1["cost"] == c2["cost"]
-            if lr2 > 0:
-                parts.append(f"2-thread speedup of linearize + retract {lr1 / lr2:.3g} "
-                             f"({'same' if same else 'DIFFERENT'} iterations and cost)")
-        print("; ".join(parts))
+            if per_trial(c2) > 0:
+                parts.append("2-thread speedup of linearize + retract per trial "
+                             f"{per_trial(c1) / per_trial(c2):.3g} "
+                             f"({'same' if same else 'different'} iterations and cost)")
+        print(f"({links}, {knots}): " + "; ".join(parts))
+    def time_per_trial(r):
+        return r["time_s"] / max((r["iterations"] or 0) + int(r.get("rejected_steps", 0)), 1)
     base = by_chain.get((5, 100), {}).get(("cmc", 1))
-    if base and base["time_per_iteration_s"]:
-        per_knot = base["time_per_iteration_s"] / 100
+    if base and base["time_s"]:
+        per_knot = time_per_trial(base) / 100
         for (links, knots), rs in sorted(by_chain.items()):
             c1 = rs.get(("cmc", 1))
-            if links == 5 and c1 and c1["time_per_iteration_s"]:
-                print(f"L = 5, K = {knots}: time per iteration and knot "
-                      f"{c1['time_per_iteration_s'] / knots / per_knot:.3g}x that at K = 100")
-
+            if links == 5 and c1 and c1["time_s"]:
+                print(f"L = 5, K = {knots}: cmc time per trial and knot "
+                      f"{time_per_trial(c1) / knots / per_knot:.3g}x that at K = 100")
 
 if __name__ == "__main__":
     main()

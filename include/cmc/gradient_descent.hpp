@@ -41,7 +41,7 @@ class GradientDescent {
     int max_iterations = 1000;
     // Wall-clock limit on the whole solve (feasible start included), checked before each step.
     double max_solver_time_in_seconds = 1e9;
-    double gradient_tolerance = 1e-9;    // on |Proj_Omega(-B^T grad f)|
+    double gradient_tolerance = 1e-10;   // on |Proj_Omega(-B^T grad f)|, as the other drivers
     // Stop when an accepted step changes f by at most this times |f|. 0 (the default) is off:
     // the gradient test ends a solve, and a decrease that f's round-off hides stops it only
     // when the gradient has stopped shrinking too (see docs/drivers.md).
@@ -56,6 +56,22 @@ class GradientDescent {
     bool spectral_step = true;           // Barzilai-Borwein alpha_0
     int max_backtracks = 50;
     Tolerances tolerances;               // feasibility / active / rank; handed to the retraction
+
+    /// Presets, as TrustRegionOptions::Fast() and Tight() (with the iteration counts of a
+    /// first-order method).
+    static Options Fast() {
+      Options o;
+      o.max_iterations = 200;
+      o.gradient_tolerance = 1e-6;
+      return o;
+    }
+    static Options Tight() {
+      Options o;
+      o.max_iterations = 5000;
+      o.gradient_tolerance = 1e-12;
+      o.tolerances.feasibility = 1e-12;
+      return o;
+    }
 
     bool IsValid(std::string* why = nullptr) const {
       auto fail = [&](const char* m) {

@@ -85,10 +85,12 @@ class SparseSubproblem {
   // inv_scale: 1 / s per entry of the flat point (empty: no scaling); see VariableScaling.
   SparseSubproblem(const Problem& problem, const TrustRegionOptions& options,
                    const ComponentProjection& policy, int num_threads, Eigen::VectorXd* x,
-                   const Eigen::VectorXd& inv_scale = Eigen::VectorXd())
+                   const Eigen::VectorXd& inv_scale = Eigen::VectorXd(),
+                   const BlockQpOptions& step_qp = BlockQpOptions())
       : problem_(problem), options_(options), policy_(policy), threads_(num_threads), x_(x),
         inv_scale_(inv_scale.size() == x->size() ? inv_scale
-                                                 : Eigen::VectorXd::Ones(x->size())) {
+                                                 : Eigen::VectorXd::Ones(x->size())),
+        qp_(step_qp) {
     const int C = problem.num_components();
     frames_.resize(static_cast<std::size_t>(C));
     user_basis_.resize(static_cast<std::size_t>(C));
@@ -651,6 +653,13 @@ class LevenbergMarquardt {
   // bends the valley and the steps become short. The gradient test is on the scaled
   // projected gradient.
   bool jacobi_scaling = true;
+  // The step QP (cmc/sparse/step_qp.hpp). Its active-set iterations are capped at 20 per step:
+  // each iterate of the primal method is feasible and lowers the model, so a capped step is
+  // still a descent step (the ratio test judges it), and its working set warm-starts the next
+  // step's QP. The first steps of a long trajectory cross hundreds of limits: uncapped, they
+  // took 17 s of QP in the first 20 trials at (L, K) = (20, 100) (hundreds of iterations each,
+  // growing with K), capped 2.5 s; the (5, 10) chain converges either way.
+  BlockQpOptions step_qp = StepQpDefaults();
 
   template <class... Callbacks>
   Summary Solve(const Problem& problem, Eigen::VectorXd* x, Callbacks&&... callbacks) const {
@@ -688,13 +697,20 @@ class LevenbergMarquardt {
       summary.total_time_s = clock.seconds();
       return summary;
     }
-    internal::SparseSubproblem sub(problem, options, policy, num_threads, x, inv_scale);
+    internal::SparseSubproblem sub(problem, options, policy, num_threads, x, inv_scale,
+                                   step_qp);
     Summary out = cmc::internal::RunTrustRegion(options, &sub, &summary, clock, callbacks...);
     out.tangent_dimension = sub.tangent_size();
     return out;
   }
 
  private:
+  static BlockQpOptions StepQpDefaults() {
+    BlockQpOptions o;
+    o.max_iterations = 20;
+    return o;
+  }
+
   /// 1 / s with s_j = 1 + |column j of the cost Jacobian at x| (jacobi_scaling).
   static bool JacobiScaling(const Problem& problem, const Eigen::VectorXd& x,
                             Eigen::VectorXd* inv_scale) {
