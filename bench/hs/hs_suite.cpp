@@ -102,10 +102,33 @@ double Median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
+constexpr const char* kUsage =
+    "usage: hs_suite --problems FILE [--json OUT] [--only NAME] [--require-solved N]\n"
+    "                [--require-iterate-violation TOL] [--help]\n";
+
+// What the table means (printed by --help; bench/hs/README.md says the same).
+constexpr const char* kLegend =
+    "Each problem is solved from its standard x0 by five solvers, one row each:\n"
+    "  cmc               cmc::TrustRegionNewton with the Newton-projection retraction\n"
+    "  cmc-gd            cmc::GradientDescent (at most 5000 iterations)\n"
+    "  cmc-newton-slsqp  cmc::TrustRegionNewton with the NLopt SLSQP retraction\n"
+    "  slsqp             NLopt's SLSQP on the same problem (a peer)\n"
+    "  ipopt             IPOPT with exact Hessians (a peer; when built with IPOPT)\n"
+    "Columns:\n"
+    "  status   the solver's own termination status\n"
+    "  f        the final objective; |f-f*| its distance to the verified optimum f*\n"
+    "  viol     the final point's largest constraint violation (problem units)\n"
+    "  it_viol  the largest violation over every iterate (cmc rows only; peers report none)\n"
+    "  iter     iterations; evals: objective evaluations; time_ms: wall time of the solve\n"
+    "  FAIL     marks a row that is not solved. Solved: |f - f*| <= 1e-6 max(1, |f*|) and\n"
+    "           viol <= 1e-8 (and, for cmc rows, a usable final point)\n"
+    "The summary lines count the solved problems per solver, the median solve time, and the\n"
+    "median over problems of the time ratio to IPOPT (below 1: faster than IPOPT).\n"
+    "--require-solved N fails (exit 1) when cmc solves fewer than N; --require-iterate-violation\n"
+    "TOL fails when a cmc iterate violates a constraint by more than TOL.\n";
+
 int Usage() {
-  std::fprintf(stderr,
-               "usage: hs_suite --problems FILE [--json OUT] [--only NAME] "
-               "[--require-solved N] [--require-iterate-violation TOL]\n");
+  std::fprintf(stderr, "%s", kUsage);
   return 2;
 }
 
@@ -119,6 +142,10 @@ int main(int argc, char** argv) {
     const std::string a = argv[i];
     auto next = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
     const char* v = nullptr;
+    if (a == "--help" || a == "-h") {
+      std::printf("%s\n%s", kUsage, kLegend);
+      return 0;
+    }
     if (a == "--problems" && (v = next())) file = v;
     else if (a == "--json" && (v = next())) json_out = v;
     else if (a == "--only" && (v = next())) only = v;

@@ -59,19 +59,8 @@ class GradientDescent {
 
     /// Presets, as TrustRegionOptions::Fast() and Tight() (with the iteration counts of a
     /// first-order method).
-    static Options Fast() {
-      Options o;
-      o.max_iterations = 200;
-      o.gradient_tolerance = 1e-6;
-      return o;
-    }
-    static Options Tight() {
-      Options o;
-      o.max_iterations = 5000;
-      o.gradient_tolerance = 1e-12;
-      o.tolerances.feasibility = 1e-12;
-      return o;
-    }
+    static Options Fast() { return internal::FastPreset<Options>(200); }
+    static Options Tight() { return internal::TightPreset<Options>(5000); }
 
     bool IsValid(std::string* why = nullptr) const {
       auto fail = [&](const char* m) {

@@ -265,6 +265,24 @@ void StoreMultipliers(const M& manifold, typename M::Frame* frame,
   for (Eigen::Index i = 0; i < mu.size(); ++i) summary->inequality_multipliers.push_back(mu[i]);
 }
 
+// The option presets of every driver (see TrustRegionOptions::Fast): the same tolerances,
+// the iteration cap each method needs.
+template <class Options>
+Options FastPreset(int max_iterations) {
+  Options o;
+  o.max_iterations = max_iterations;
+  o.gradient_tolerance = 1e-6;
+  return o;
+}
+template <class Options>
+Options TightPreset(int max_iterations) {
+  Options o;
+  o.max_iterations = max_iterations;
+  o.gradient_tolerance = 1e-12;
+  o.tolerances.feasibility = 1e-12;
+  return o;
+}
+
 inline Summary Finish(Summary* summary, TerminationType t, double f, double gradient_norm,
                       const Stopwatch& clock) {
   summary->termination = t;

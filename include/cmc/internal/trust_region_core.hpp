@@ -65,19 +65,8 @@ struct TrustRegionOptions {
   /// Presets. Fast: a usable point within 50 iterations, stationary to 1e-6 (a loop that
   /// re-solves as its data changes). Tight: stationarity to 1e-12 and every constraint to
   /// 1e-12 (a reference answer). The defaults sit between them.
-  static TrustRegionOptions Fast() {
-    TrustRegionOptions o;
-    o.max_iterations = 50;
-    o.gradient_tolerance = 1e-6;
-    return o;
-  }
-  static TrustRegionOptions Tight() {
-    TrustRegionOptions o;
-    o.max_iterations = 1000;
-    o.gradient_tolerance = 1e-12;
-    o.tolerances.feasibility = 1e-12;
-    return o;
-  }
+  static TrustRegionOptions Fast() { return internal::FastPreset<TrustRegionOptions>(50); }
+  static TrustRegionOptions Tight() { return internal::TightPreset<TrustRegionOptions>(1000); }
 
   bool IsValid(std::string* why = nullptr) const {
     auto fail = [&](const char* m) {
