@@ -28,9 +28,10 @@
 // component's diagonal block (differenced Jacobians along B_c: n_c component evaluations per
 // component and iteration), as the dense LM has: without it convergence is linear wherever the
 // residual is not zero at the solution on curved constraints.
-// Where that makes the damped model indefinite, the step is the one of the model without the
-// curvature's negative part (per component: its eigenvalues below zero removed), at the same
-// damping, rather than a larger damping (see SolveStep).
+// Each step uses either that model or the Gauss-Newton one alone, whichever predicted the last
+// trial's decrease better; where the damped model is indefinite, the step is the one of the
+// model without the curvature's negative part (per component: its eigenvalues below zero
+// removed), at the same damping, rather than a larger damping (see SolveStep).
 //
 // Scaling (jacobi_scaling, on by default): the solve runs in the variables s (.) x with
 // s_j = 1 + |column j of the cost Jacobian| at the feasible start, so bases, cones, damping and
@@ -163,6 +164,10 @@ class SparseSubproblem {
     }
     f_ = costs_.cost;
     AssembleModel();
+    if (options_.constraint_curvature) {  // the Gauss-Newton model alone (see SolveStep)
+      WriteValues();
+      A_gauss_newton_ = A_;
+    }
 
     // The cone-projected gradient, per component (free variables: no cone).
     theta_cone_.resize(n_);
@@ -290,18 +295,26 @@ class SparseSubproblem {
   // raising lambda until A + lambda I is definite instead would shrink every step, also along
   // the directions of small positive curvature (a stiff cost's valley), to a gradient step.
   // The prediction stays that of A, which is the more accurate model and only larger.
+  //
+  // Which model: with constraint_curvature there are two, the Gauss-Newton A_GN and A (with
+  // the constraints' curvature). Every trial step is judged by both predictions, and the next
+  // step uses the model whose prediction came closer to the actual decrease (as NL2SOL chooses
+  // between its Gauss-Newton and augmented models). Far from a solution the curvature, from
+  // multiplier estimates of a non-stationary point, often predicts worse than A_GN; near one A
+  // is the accurate model. Measured on the chain: (5, 10) converged in 982 iterations against
+  // 1959 with A alone and 505 with A_GN alone, which stops at FUNCTION_TOLERANCE (linear
+  // convergence). The first step uses A_GN.
   QpInfo SolveStep(double lambda) {
-    H_ = A_;
+    H_ = UseGaussNewton() ? A_gauss_newton_ : A_;
     for (int i = 0; i < n_; ++i) H_.valuePtr()[diag_[At(i)]] += lambda;
+    if (UseGaussNewton()) return qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
     QpInfo info = qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
     if (info.status != QpStatus::kIndefinite || !has_fallback_) return info;
     H_ = A_fallback_;
     for (int i = 0; i < n_; ++i) H_.coeffRef(i, i) += lambda;
     return qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
   }
-  double Predicted() const {
-    return -(d_.dot(theta_) + 0.5 * theta_.dot(A_ * theta_));
-  }
+  double Predicted() const { return Prediction(UseGaussNewton() ? A_gauss_newton_ : A_); }
   double CauchyDecrease() const {
     const double tt = theta_cone_.squaredNorm();
     const double tAt = theta_cone_.dot(A_ * theta_cone_);
@@ -352,6 +365,10 @@ class SparseSubproblem {
     const Eigen::VectorXd& rx = costs_.residuals;
     const Eigen::VectorXd& ry = costs_y_.residuals;
     *actual = 0.5 * (rx - ry).dot(rx + ry);
+    if (options_.constraint_curvature) {  // the model for the next step (see SolveStep)
+      use_gauss_newton_ = std::abs(*actual - Prediction(A_gauss_newton_)) <=
+                          std::abs(*actual - Prediction(A_));
+    }
     return EvalStatus::kOk;
   }
   double normal_motion() const { return normal_motion_; }
@@ -360,6 +377,12 @@ class SparseSubproblem {
 
  private:
   static std::size_t At(int i) { return static_cast<std::size_t>(i); }
+
+  bool UseGaussNewton() const { return options_.constraint_curvature && use_gauss_newton_; }
+  // -(d.theta + 0.5 theta^T M theta) for the current step.
+  double Prediction(const Eigen::SparseMatrix<double>& M) const {
+    return -(d_.dot(theta_) + 0.5 * theta_.dot(M * theta_));
+  }
 
   // Where each block of each cost lands in tangent coordinates, and the pattern of A: done once
   // (the tangent sizes are fixed by the problem's structure: a rank change stops the solve).
@@ -627,6 +650,8 @@ class SparseSubproblem {
   Eigen::SparseMatrix<double> A_, H_, A_fallback_;
   std::vector<Eigen::Triplet<double>> triplets_;
   bool has_fallback_ = false;
+  Eigen::SparseMatrix<double> A_gauss_newton_;  // A without the curvature (constraint_curvature)
+  bool use_gauss_newton_ = true;                // the model of the next step
   Eigen::VectorXd d_, theta_cone_, theta_, y_, grad_;
   std::vector<QpBlock> qp_blocks_;
   std::vector<FlagList<Dynamic>> working_;
