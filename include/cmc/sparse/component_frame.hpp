@@ -154,6 +154,7 @@ inline EvalStatus EvaluateScaled(const Problem& problem, int c,
                                  const Eigen::VectorXd& inv_scale, Eigen::VectorXd* scratch,
                                  ComponentEvaluation* eval, bool jacobians) {
   if (inv_scale.size() == 0) return problem.EvaluateComponentLocal(c, y, eval, jacobians);
+  // A scaling of the wrong size: the problem's own size check reports it (kWrongSize).
   if (inv_scale.size() != y.size()) return problem.EvaluateComponentLocal(c, y.head(0), eval);
   *scratch = y.cwiseProduct(inv_scale);
   const EvalStatus s = problem.EvaluateComponentLocal(c, *scratch, eval, jacobians);

@@ -83,7 +83,7 @@ inline std::string DescribeFactorFailure(const Problem& problem, int factor, Eva
 // The Subproblem of internal::RunTrustRegion for a cmc::Problem (see the file comment).
 class SparseSubproblem {
  public:
-  // inv_scale: 1 / s per entry of the flat point (empty: no scaling); see VariableScaling.
+  // inv_scale: 1 / s per entry of the flat point (empty: no scaling); see JacobiScaling.
   SparseSubproblem(const Problem& problem, const TrustRegionOptions& options,
                    const ComponentProjection& policy, int num_threads, Eigen::VectorXd* x,
                    const Eigen::VectorXd& inv_scale = Eigen::VectorXd(),
