@@ -3,6 +3,8 @@
 // products, and the bad-input statuses.
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <string>
 #include <vector>
 
 #include <catch2/catch.hpp>
@@ -249,6 +251,16 @@ TEST_CASE("option presets: Fast stops sooner, Tight reaches its tolerances", "[g
   CHECK(fast.iterations <= dflt.iterations);
   CHECK(tight.max_violation <= 1e-12);
   CHECK((xt - xs).norm() < 1e-9);
+  // The report shows each measured value beside the threshold it passed.
+  CHECK(tight.gradient_tolerance == 1e-12);
+  CHECK(tight.feasibility_tolerance == 1e-12);
+  char expect[64];
+  std::snprintf(expect, sizeof expect, "|grad| %.3g <= 1e-12", tight.gradient_norm);
+  CHECK(tight.BriefReport().find(expect) != std::string::npos);
+  const std::string brief = tight.BriefReport();
+  const std::size_t viol = brief.find("max violation");
+  REQUIRE(viol != std::string::npos);
+  CHECK(brief.find("<= 1e-12", viol) != std::string::npos);  // the violation beside its test
 
   auto run_gd = [&](const cmc::GradientDescent<>::Options& o, Vector<3>* x) {
     cmc::GradientDescent<> gd;

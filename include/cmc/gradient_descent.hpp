@@ -97,6 +97,8 @@ class GradientDescent {
     internal::Stopwatch clock;
     Summary summary;
     summary.solver = "gradient-descent";
+    summary.gradient_tolerance = options.gradient_tolerance;
+    summary.feasibility_tolerance = options.tolerances.feasibility;
     std::string why;
     if (!options.IsValid(&why)) {
       summary.termination = TerminationType::kInvalidInput;

@@ -88,6 +88,11 @@ struct Summary {
   double initial_cost = kNotComputed;   // at the feasible start
   double final_cost = kNotComputed;
   double gradient_norm = kNotComputed;  // stationarity measure at the final point
+  // The thresholds the solve was held to (its options'), so that a report can show each
+  // measured value beside its test: converged() means gradient_norm <= gradient_tolerance,
+  // a usable point max_violation <= feasibility_tolerance.
+  double gradient_tolerance = kNotComputed;
+  double feasibility_tolerance = kNotComputed;
   // Active inequalities at the final point (global indices). Up to 32 are kept inside the
   // Summary, so that a solve on fixed-size CMCs makes no heap allocation.
   SmallVector<int, 32> active_set;
@@ -137,11 +142,15 @@ struct Summary {
                     message.empty() ? "no iterate" : message.c_str(), total_time_s);
       return buf;
     }
+    // Each measured value beside the threshold of its test ("<=" where it passed).
+    const char* grad_test = converged() ? "<=" : "vs tolerance";
+    const char* viol_test = max_violation <= feasibility_tolerance ? "<=" : "vs tolerance";
     std::snprintf(buf, sizeof buf,
-                  "%s: %s, %d iterations (%d rejected steps), cost %.9g -> %.9g, |grad| %.3g, "
-                  "%zu active, max violation %.2g, %.3g s",
+                  "%s: %s, %d iterations (%d rejected steps), cost %.9g -> %.9g, |grad| %.3g "
+                  "%s %.3g, %zu active, max violation %.2g %s %.3g, %.3g s",
                   solver, ToString(termination), iterations, rejected_steps, initial_cost,
-                  final_cost, gradient_norm, active_set.size(), max_violation, total_time_s);
+                  final_cost, gradient_norm, grad_test, gradient_tolerance, active_set.size(),
+                  max_violation, viol_test, feasibility_tolerance, total_time_s);
     std::string out = buf;
     if (!message.empty()) out += " (" + message + ")";
     return out;
@@ -173,6 +182,7 @@ struct Summary {
     value("initial cost", "%.12g", initial_cost);
     value("final cost", "%.12g", final_cost);
     value("stationarity |grad|", "%.6g", gradient_norm);
+    value("gradient tolerance", "%.3g", gradient_tolerance);
     std::string act = std::to_string(active_set.size());
     if (!active_set.empty()) {
       act += ":";
@@ -192,6 +202,7 @@ struct Summary {
     line("start projected", "%s", start_projected ? "yes" : "no");
     if (start_projected) line("projection iterations", "%d", projection_iterations);
     value("max violation", "%.3g", max_violation);
+    value("feasibility tolerance", "%.3g", feasibility_tolerance);
     line("cost evaluations", "%d", cost_evaluations);
     line("gradient evaluations", "%d", gradient_evaluations);
     line("retractions", "%d", retractions);

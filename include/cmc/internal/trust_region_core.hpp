@@ -151,6 +151,8 @@ template <class Sub, class... Callbacks>
 Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* summary,
                        const Stopwatch& clock, Callbacks&&... callbacks) {
   // Every call follows a successful Linearize at the current point.
+  summary->gradient_tolerance = options.gradient_tolerance;
+  summary->feasibility_tolerance = options.tolerances.feasibility;
   auto finish = [&](TerminationType t) {
     sub->StoreMultipliers(summary);
     return Finish(summary, t, sub->cost(), sub->gradient_norm(), clock);
