@@ -32,7 +32,7 @@ namespace {
 struct Args {
   int links = 5, knots = 10, threads = 1;
   std::string solver = "ipopt", json;
-  int print_level = 0, max_iter = 3000, curvature = 1, scaling = 1;
+  int print_level = 0, max_iter = 3000, curvature = 1, scaling = 1, step_qp_iterations = -1;
   double max_cpu_time = 3600.0;
 };
 
@@ -112,6 +112,7 @@ bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*
   lm.options.max_iterations = a.max_iter;
   lm.options.constraint_curvature = a.curvature == 1;
   lm.jacobi_scaling = a.scaling == 1;
+  if (a.step_qp_iterations >= 0) lm.step_qp.max_iterations = a.step_qp_iterations;
   lm.options.max_solver_time_in_seconds = a.max_cpu_time;
   Eigen::VectorXd x = c.problem.initial_point();
   double worst = 0.0;
@@ -156,9 +157,11 @@ void Usage() {
   std::fprintf(stderr,
                "usage: chain_trajectory [--links L] [--knots K] [--solver ipopt|cmc] "
                "[--threads T] [--json FILE] [--print-level N] [--max-iter N] "
-               "[--max-cpu-time S] [--curvature 0|1] [--scaling 0|1]\n"
+               "[--max-cpu-time S] [--curvature 0|1] [--scaling 0|1] [--step-qp-iterations N]\n"
                "  --curvature: cmc only, the constraints' curvature in the model (default 1)\n"
-               "  --scaling: cmc only, Jacobi scaling of the variables (default 1)\n");
+               "  --scaling: cmc only, Jacobi scaling of the variables (default 1)\n"
+               "  --step-qp-iterations: cmc only, the step QP's active-set iterations per step\n"
+               "    (default 20; 0: the QP's own cap, 3 (rows + variables) + 10)\n");
 }
 
 bool Parse(int argc, char** argv, Args* a) {
@@ -187,6 +190,8 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--max-iter") ok = integer(&a->max_iter);
     else if (k == "--curvature") ok = integer(&a->curvature) && a->curvature <= 1;
     else if (k == "--scaling") ok = integer(&a->scaling) && a->scaling >= 0 && a->scaling <= 1;
+    else if (k == "--step-qp-iterations")
+      ok = integer(&a->step_qp_iterations) && a->step_qp_iterations >= 0;
     else if (k == "--max-cpu-time") a->max_cpu_time = std::strtod(v, &end), ok = *end == '\0';
     else {
       std::fprintf(stderr, "chain_trajectory: unknown option %s\n", k.c_str());

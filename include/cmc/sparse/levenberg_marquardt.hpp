@@ -207,8 +207,8 @@ class SparseSubproblem {
     // dense path drops those with a sine below kMinStepRowSine). In the scaled variables a
     // perfectly transversal torque limit can have a sine far below it (its torque is tied to
     // weakly scaled wrenches), and a row left out is crossed at first order and put back by the
-    // retraction, unseen by the model: the (5, 10) chain stalled at cost 460 with the dense
-    // path's rule and reached a stationary point with this one.
+    // retraction, unseen by the model: with the dense path's rule the scaled (5, 10) chain
+    // stalled far from a stationary point (commit 07d1063 has the measurement).
     for (int c = 0; c < C; ++c) {
       const ComponentFrame& F = frames_[At(c)];
       QpBlock& blk = qp_blocks_[At(c)];
@@ -217,7 +217,7 @@ class SparseSubproblem {
       for (int i : F.degenerate) blk.rows.row(i).setZero();
     }
     const bool curvature = options_.constraint_curvature;
-    for (Curvature& w : curvature_) w.has_negative = false;
+    for (Curvature& w : curvature_) w.has_curvature = false;
     if (curvature) ParallelFor(C, threads_, [&](int c) { SubtractCurvature(c); });
     // The unit of the damping, max(1, max |diag A|), before convexification (as the dense
     // path's).
@@ -236,23 +236,7 @@ class SparseSubproblem {
       });
     }
     WriteValues();
-    // The model without the curvature's negative part (positive semidefinite): A + sum_c of
-    // the components' -min(K_c, 0) on their diagonal blocks.
-    has_fallback_ = false;
-    triplets_.clear();
-    for (int c = 0; c < C; ++c) {
-      const Curvature& w = curvature_[At(c)];
-      if (!w.has_negative) continue;
-      has_fallback_ = true;
-      for (int j = 0; j < size_[At(c)]; ++j)
-        for (int i = 0; i < size_[At(c)]; ++i)
-          triplets_.emplace_back(offset_[At(c)] + i, offset_[At(c)] + j, w.negative_part(i, j));
-    }
-    if (has_fallback_) {
-      Eigen::SparseMatrix<double> S(n_, n_);
-      S.setFromTriplets(triplets_.begin(), triplets_.end());
-      A_fallback_ = A_ + S;
-    }
+    fallback_ready_ = false;  // built by SolveStep when A + lambda I turns out indefinite
     return true;
   }
 
@@ -263,21 +247,11 @@ class SparseSubproblem {
   void StoreMultipliers(Summary* summary) {
     summary->equality_multipliers.clear();
     summary->inequality_multipliers.clear();
-    Eigen::VectorXd grad, nu;
+    Eigen::VectorXd grad, nu, mu;
     for (int c = 0; c < problem_.num_components(); ++c) {
-      const ComponentFrame& F = frames_[At(c)];
-      problem_.GatherComponent(c, grad_, &grad);
-      if (F.inv_scale.size() != 0) grad.array() *= F.inv_scale.array();
-      EstimateEqualityMultipliers(F, grad, &nu);
+      ComponentMultipliers(c, &grad, &nu, &mu);
       for (Eigen::Index i = 0; i < nu.size(); ++i) summary->equality_multipliers.push_back(nu[i]);
-      const std::size_t start = summary->inequality_multipliers.size();
-      for (Eigen::Index i = 0; i < F.eval.g.size(); ++i)
-        summary->inequality_multipliers.push_back(0.0);
-      for (std::size_t k = 0; k < F.active.size() &&
-                              static_cast<Eigen::Index>(k) < F.cone_multipliers.size();
-           ++k)
-        summary->inequality_multipliers[start + static_cast<std::size_t>(F.active[k])] =
-            F.cone_multipliers[static_cast<Eigen::Index>(k)];
+      for (Eigen::Index i = 0; i < mu.size(); ++i) summary->inequality_multipliers.push_back(mu[i]);
     }
   }
   double gradient_norm() const { return theta_cone_.norm(); }
@@ -301,18 +275,16 @@ class SparseSubproblem {
   // step uses the model whose prediction came closer to the actual decrease (as NL2SOL chooses
   // between its Gauss-Newton and augmented models). Far from a solution the curvature, from
   // multiplier estimates of a non-stationary point, often predicts worse than A_GN; near one A
-  // is the accurate model. Measured on the chain: (5, 10) converged in 982 iterations against
-  // 1959 with A alone and 505 with A_GN alone, which stops at FUNCTION_TOLERANCE (linear
-  // convergence). The first step uses A_GN.
+  // is the accurate model. Measured on the (5, 10) chain (`chain_trajectory --links 5 --knots 10
+  // --solver cmc --max-iter 5000`): 982 iterations; 1959 with A alone (the same command at
+  // commit c115313); `--curvature 0` (A_GN alone) stops after 505 at FUNCTION_TOLERANCE
+  // (linear convergence). The first step uses A_GN.
   QpInfo SolveStep(double lambda) {
-    H_ = UseGaussNewton() ? A_gauss_newton_ : A_;
-    for (int i = 0; i < n_; ++i) H_.valuePtr()[diag_[At(i)]] += lambda;
-    if (UseGaussNewton()) return qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
-    QpInfo info = qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
-    if (info.status != QpStatus::kIndefinite || !has_fallback_) return info;
-    H_ = A_fallback_;
-    for (int i = 0; i < n_; ++i) H_.coeffRef(i, i) += lambda;
-    return qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
+    const bool gauss_newton = UseGaussNewton();
+    const QpInfo info = SolveDamped(gauss_newton ? A_gauss_newton_ : A_, lambda);
+    if (gauss_newton || info.status != QpStatus::kIndefinite) return info;
+    if (!fallback_ready_) BuildFallback();
+    return has_fallback_ ? SolveDamped(A_fallback_, lambda) : info;
   }
   double Predicted() const { return Prediction(UseGaussNewton() ? A_gauss_newton_ : A_); }
   double CauchyDecrease() const {
@@ -379,6 +351,58 @@ class SparseSubproblem {
   static std::size_t At(int i) { return static_cast<std::size_t>(i); }
 
   bool UseGaussNewton() const { return options_.constraint_curvature && use_gauss_newton_; }
+
+  // The step QP on M + lambda I (M: one of the models, all on A's pattern).
+  QpInfo SolveDamped(const Eigen::SparseMatrix<double>& M, double lambda) {
+    H_ = M;
+    for (int i = 0; i < n_; ++i) H_.valuePtr()[diag_[At(i)]] += lambda;
+    return qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
+  }
+
+  // The model without the curvature's negative part (positive semidefinite): A plus, on each
+  // component's diagonal block, -min(K_c, 0) (K_c's eigenvalues below zero, sign flipped). Only
+  // once per linearization, and only when A + lambda I is indefinite.
+  void BuildFallback() {
+    const int C = problem_.num_components();
+    ParallelFor(C, threads_, [&](int c) {
+      Curvature& w = curvature_[At(c)];
+      w.has_negative = false;
+      if (!w.has_curvature) return;
+      w.eig.compute(w.K);
+      const Eigen::VectorXd& ev = w.eig.eigenvalues();
+      if (w.eig.info() != Eigen::Success || !(ev.minCoeff() < 0.0)) return;
+      const Eigen::MatrixXd& V = w.eig.eigenvectors();
+      w.negative_part.noalias() = V * (-ev.cwiseMin(0.0)).asDiagonal() * V.transpose();
+      w.has_negative = true;
+    });
+    A_fallback_ = A_;  // the same pattern: every entry below is already stored
+    has_fallback_ = false;
+    for (int c = 0; c < C; ++c) {
+      const Curvature& w = curvature_[At(c)];
+      if (!w.has_negative) continue;
+      has_fallback_ = true;
+      const int o = offset_[At(c)];
+      for (int j = 0; j < size_[At(c)]; ++j)
+        for (int i = 0; i < size_[At(c)]; ++i)
+          A_fallback_.coeffRef(o + i, o + j) += w.negative_part(i, j);
+    }
+    fallback_ready_ = true;
+  }
+  // Component c's multiplier estimates at its frame: mu per inequality row (the cone
+  // projection's, zero off the active set), nu by least squares on grad = d f / d y.
+  void ComponentMultipliers(int c, Eigen::VectorXd* grad, Eigen::VectorXd* nu,
+                            Eigen::VectorXd* mu) const {
+    const ComponentFrame& F = frames_[At(c)];
+    mu->setZero(F.eval.g.size());
+    for (std::size_t k = 0; k < F.active.size() &&
+                            static_cast<Eigen::Index>(k) < F.cone_multipliers.size();
+         ++k)
+      (*mu)[F.active[k]] = F.cone_multipliers[static_cast<Eigen::Index>(k)];
+    problem_.GatherComponent(c, grad_, grad);
+    if (F.inv_scale.size() != 0) grad->array() *= F.inv_scale.array();
+    EstimateEqualityMultipliers(F, *grad, nu);
+  }
+
   // -(d.theta + 0.5 theta^T M theta) for the current step.
   double Prediction(const Eigen::SparseMatrix<double>& M) const {
     return -(d_.dot(theta_) + 0.5 * theta_.dot(M * theta_));
@@ -558,16 +582,9 @@ class SparseSubproblem {
     const ComponentFrame& F = frames_[At(c)];
     const int nt = size_[At(c)];
     Eigen::VectorXd& mu = mu_[At(c)];
-    mu.setZero(F.eval.g.size());
-    for (std::size_t k = 0; k < F.active.size() &&
-                            static_cast<Eigen::Index>(k) < F.cone_multipliers.size();
-         ++k)
-      mu[F.active[k]] = F.cone_multipliers[static_cast<Eigen::Index>(k)];
-    if (nt == 0 || F.eval.h.size() + F.eval.g.size() == 0) return;
     Curvature& w = curvature_[At(c)];
-    problem_.GatherComponent(c, grad_, &w.grad);
-    if (F.inv_scale.size() != 0) w.grad.array() *= F.inv_scale.array();  // d f / d y
-    EstimateEqualityMultipliers(F, w.grad, &w.nu);
+    ComponentMultipliers(c, &w.grad, &w.nu, &mu);
+    if (nt == 0 || F.eval.h.size() + F.eval.g.size() == 0) return;
     const Eigen::VectorXd base = F.eval.J_h_x.transpose() * w.nu + F.eval.J_g_x.transpose() * mu;
     const double eps = 1.5e-8 * std::max(1.0, F.y.cwiseAbs().maxCoeff());
     w.CB.resize(F.y.size(), nt);
@@ -583,22 +600,15 @@ class SparseSubproblem {
     if (!w.M.allFinite()) return;
     w.K = -0.5 * (w.M + w.M.transpose());  // the curvature block of the model
     pair_values_[At(c)] += w.K;
-    // Its negative part, -min(K, 0) (eigenvalues below zero, sign flipped): added back, it
-    // leaves the model's Gauss-Newton part and the positive curvature (the step QP's fallback
-    // when the model is indefinite; see SolveStep).
-    w.eig.compute(w.K);
-    const Eigen::VectorXd& ev = w.eig.eigenvalues();
-    if (w.eig.info() != Eigen::Success || !(ev.minCoeff() < 0.0)) return;
-    const Eigen::MatrixXd& V = w.eig.eigenvectors();
-    w.negative_part.noalias() = V * (-ev.cwiseMin(0.0)).asDiagonal() * V.transpose();
-    w.has_negative = true;
+    w.has_curvature = true;  // BuildFallback may need K's negative part
   }
 
   struct Curvature {  // scratch of SubtractCurvature, one per component
     Eigen::VectorXd grad, nu, trial, unscaled;
     Eigen::MatrixXd CB, M, K, negative_part;
     Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig;
-    bool has_negative = false;
+    bool has_curvature = false;  // K holds this linearization's curvature block
+    bool has_negative = false;   // negative_part holds -min(K, 0) != 0 (BuildFallback)
     ComponentEvaluation probe;
   };
 
@@ -648,8 +658,7 @@ class SparseSubproblem {
 
   CostEvaluation costs_, costs_y_;
   Eigen::SparseMatrix<double> A_, H_, A_fallback_;
-  std::vector<Eigen::Triplet<double>> triplets_;
-  bool has_fallback_ = false;
+  bool fallback_ready_ = false, has_fallback_ = false;
   Eigen::SparseMatrix<double> A_gauss_newton_;  // A without the curvature (constraint_curvature)
   bool use_gauss_newton_ = true;                // the model of the next step
   Eigen::VectorXd d_, theta_cone_, theta_, y_, grad_;
@@ -681,9 +690,9 @@ class LevenbergMarquardt {
   // The step QP (cmc/sparse/step_qp.hpp). Its active-set iterations are capped at 20 per step:
   // each iterate of the primal method is feasible and lowers the model, so a capped step is
   // still a descent step (the ratio test judges it), and its working set warm-starts the next
-  // step's QP. The first steps of a long trajectory cross hundreds of limits: uncapped, they
-  // took 17 s of QP in the first 20 trials at (L, K) = (20, 100) (hundreds of iterations each,
-  // growing with K), capped 2.5 s; the (5, 10) chain converges either way.
+  // step's QP. The first steps of a long trajectory cross hundreds of limits, hundreds of QP
+  // iterations each uncapped, more as K grows (`chain_trajectory --links 20 --knots 100
+  // --solver cmc --max-iter 20 --step-qp-iterations 0|20` prints the QP's time both ways).
   BlockQpOptions step_qp = StepQpDefaults();
 
   template <class... Callbacks>
