@@ -25,7 +25,9 @@ list(APPEND cmc_test_sources
   sparse_component_test.cpp
   sparse_lm_test.cpp
   sparse_step_qp_test.cpp
-  problem_test.cpp)
+  problem_test.cpp
+  bounds_test.cpp
+  baselines_test.cpp)
 if(CMC_TEST_CONVERGENCE_SUITES)
   list(APPEND cmc_test_sources drivers_test.cpp gradient_descent_test.cpp)
 endif()
@@ -39,6 +41,14 @@ list(APPEND cmc_test_sources
 option(CMC_TEST_BENCH_CODE "Test the benchmarks' problem code (bench/chain, bench/hs)" ON)
 if(CMC_TEST_BENCH_CODE)
   list(APPEND cmc_test_sources chain_problem_test.cpp)
+endif()
+# The quadruped's robot model (bench/quadruped) reads its URDF with liburdfdom.
+find_package(PkgConfig QUIET)
+if(PkgConfig_FOUND AND CMC_TEST_BENCH_CODE)
+  pkg_check_modules(URDFDOM QUIET IMPORTED_TARGET urdfdom)
+endif()
+if(URDFDOM_FOUND)
+  list(APPEND cmc_test_sources quadruped_robot_test.cpp)
 endif()
 find_package(nlohmann_json 3 QUIET)
 if(nlohmann_json_FOUND AND CMC_TEST_BENCH_CODE)
@@ -59,6 +69,11 @@ if(nlohmann_json_FOUND AND CMC_TEST_BENCH_CODE)
   target_link_libraries(cmc_tests PRIVATE nlohmann_json::nlohmann_json)
   target_compile_definitions(cmc_tests PRIVATE
     CMC_HS_PROBLEMS_FILE="${PROJECT_SOURCE_DIR}/bench/hs/hs_problems.json")
+endif()
+if(URDFDOM_FOUND)
+  target_link_libraries(cmc_tests PRIVATE PkgConfig::URDFDOM)
+  target_compile_definitions(cmc_tests PRIVATE
+    CMC_VISION60_URDF="${PROJECT_SOURCE_DIR}/bench/quadruped/vision60.urdf")
 endif()
 catch_discover_tests(cmc_tests)
 

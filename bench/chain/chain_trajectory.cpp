@@ -11,17 +11,22 @@
 // Exit codes: 0 solved, 1 not solved (or bad arguments), 2 solver not available.
 //
 // A solver is one function with the signature of SolveFn, listed in kSolvers: `--solver ipopt`
-// (IPOPT with MUMPS and exact Hessians) and `--solver cmc` (cmc's sparse LM).
+// (IPOPT with MUMPS and exact Hessians), `--solver cmc` (cmc's sparse LM), and the paper's
+// baselines on cmc's LM, `penalty`, `augl` and `cmopt` (cmc/sparse/baselines.hpp). Every row
+// has equality_violation and inequality_violation at the final point (problem units; every
+// constraint tolerance is 1).
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <limits>
 #include <optional>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include <cmc/sparse/baselines.hpp>
 #include <cmc/sparse/levenberg_marquardt.hpp>
 
 #include "chain_problem.hpp"
@@ -67,6 +72,27 @@ std::string Quote(const std::string& s) {
   return out + "\"";
 }
 
+// The largest |h| and max(-g, 0) over the problem's equality and inequality factors.
+std::pair<double, double> KindViolations(const cmc::Problem& p, const Eigen::VectorXd& x) {
+  double e = 0.0, i = 0.0;
+  Eigen::VectorXd c;
+  for (int id = 0; id < p.num_factors(); ++id) {
+    const cmc::FactorKind kind = p.factor(id).kind;
+    if (kind == cmc::FactorKind::kCost) continue;
+    if (p.EvaluateFactor(id, x, &c) != cmc::EvalStatus::kOk) {
+      const double inf = std::numeric_limits<double>::infinity();
+      return {inf, inf};
+    }
+    if (c.size() == 0) continue;
+    if (kind == cmc::FactorKind::kEquality) {
+      e = std::max(e, c.cwiseAbs().maxCoeff());
+    } else {
+      i = std::max(i, (-c).maxCoeff());
+    }
+  }
+  return {e, std::max(i, 0.0)};
+}
+
 bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
   chain::IpoptSettings s;
   s.print_level = a.print_level;
@@ -85,7 +111,10 @@ bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::strin
   row->max_violation = run.max_violation;
   row->max_iterate_violation = run.max_iterate_violation;
   const Eigen::Vector2d tip = chain::TipPosition(c, run.x, c.options.knots - 1);
+  const std::pair<double, double> kinds = KindViolations(c.problem, run.x);
   row->extra = {
+      {"equality_violation", Number(kinds.first)},
+      {"inequality_violation", Number(kinds.second)},
       {"cpu_time_s", Number(run.cpu_time_s)},
       {"max_iterate_inf_pr", Number(run.max_iterate_inf_pr)},
       {"checked_iterates", std::to_string(run.checked_iterates)},
@@ -103,28 +132,33 @@ bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::strin
   return true;
 }
 
-// cmc's sparse trust-region LM (cmc/sparse/levenberg_marquardt.hpp): every iterate is checked
+// The inner LM's settings from the command line (cmc's own LM and the baselines' rounds).
+void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
+  lm->num_threads = a.threads;
+  lm->options.constraint_curvature = a.curvature == 1;
+  lm->jacobi_scaling = a.scaling == 1;
+  if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
+  lm->options.max_solver_time_in_seconds = a.max_cpu_time;
+}
+
+// One of cmc's sparse solvers (the LM or a baseline built on it): every iterate is checked
 // with the problem's own MaxViolation in the callback (outside the timed solve's statistics
 // only in that it adds one constraint evaluation per iterate).
-bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
-  cmc::sparse::LevenbergMarquardt lm;
-  lm.num_threads = a.threads;
-  lm.options.max_iterations = a.max_iter;
-  lm.options.constraint_curvature = a.curvature == 1;
-  lm.jacobi_scaling = a.scaling == 1;
-  if (a.step_qp_iterations >= 0) lm.step_qp.max_iterations = a.step_qp_iterations;
-  lm.options.max_solver_time_in_seconds = a.max_cpu_time;
+template <class Solver>
+bool SolveSparse(const char* name, const Solver& solver, const chain::Chain& c, const Args& a,
+                 ResultRow* row) {
   Eigen::VectorXd x = c.problem.initial_point();
   double worst = 0.0;
   const cmc::Summary s =
-      lm.Solve(c.problem, &x, [&](const cmc::IterationSummary& it, const Eigen::VectorXd& xi) {
+      solver.Solve(c.problem, &x, [&](const cmc::IterationSummary& it,
+                                      const Eigen::VectorXd& xi) {
         worst = std::max(worst, c.problem.MaxViolation(xi));
         if (a.print_level > 0)
           std::printf("%4d  cost %.9e  |grad| %.3e  step %.3e  damping %.2e  active %d  %.3f s\n",
                       it.iteration, it.cost, it.gradient_norm, it.step_norm, it.step_size,
                       it.num_active, it.time_s);
       });
-  row->solver = "cmc";
+  row->solver = name;
   row->threads = a.threads;
   row->status = cmc::ToString(s.termination);
   row->converged = s.converged();
@@ -137,8 +171,11 @@ bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*
   row->cost = s.final_cost;
   row->max_violation = c.problem.MaxViolation(x);
   row->max_iterate_violation = worst;
+  const std::pair<double, double> kinds = KindViolations(c.problem, x);
   const Eigen::Vector2d tip = chain::TipPosition(c, x, c.options.knots - 1);
   row->extra = {
+      {"equality_violation", Number(kinds.first)},
+      {"inequality_violation", Number(kinds.second)},
       {"gradient_norm", Number(s.gradient_norm)},
       {"rejected_steps", std::to_string(s.rejected_steps)},
       {"inexact_retractions", std::to_string(s.inexact_retractions)},
@@ -151,16 +188,49 @@ bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*
   return true;
 }
 
-const std::pair<const char*, SolveFn> kSolvers[] = {{"ipopt", SolveIpopt}, {"cmc", SolveCmc}};
+// cmc's sparse trust-region LM (cmc/sparse/levenberg_marquardt.hpp).
+bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
+  cmc::sparse::LevenbergMarquardt lm;
+  Configure(a, &lm);
+  lm.options.max_iterations = a.max_iter;
+  return SolveSparse("cmc", lm, c, a, row);
+}
+// The paper's baselines (cmc/sparse/baselines.hpp), with the reference's round and
+// iteration counts (--max-iter is cmc's alone) and every constraint tolerance 1.
+bool SolvePenalty(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
+  cmc::sparse::PenaltyMethod m;
+  Configure(a, &m.lm);
+  return SolveSparse("penalty", m, c, a, row);
+}
+bool SolveAugmentedLagrangian(const chain::Chain& c, const Args& a, ResultRow* row,
+                              std::string*) {
+  cmc::sparse::AugmentedLagrangian m;
+  Configure(a, &m.lm);
+  return SolveSparse("augl", m, c, a, row);
+}
+bool SolveCmOpt(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
+  cmc::sparse::CmOpt m;
+  Configure(a, &m.lm);
+  return SolveSparse("cmopt", m, c, a, row);
+}
+
+const std::pair<const char*, SolveFn> kSolvers[] = {{"ipopt", SolveIpopt},
+                                                     {"cmc", SolveCmc},
+                                                     {"penalty", SolvePenalty},
+                                                     {"augl", SolveAugmentedLagrangian},
+                                                     {"cmopt", SolveCmOpt}};
 
 void Usage() {
   std::fprintf(stderr,
-               "usage: chain_trajectory [--links L] [--knots K] [--solver ipopt|cmc] "
+               "usage: chain_trajectory [--links L] [--knots K] "
+               "[--solver ipopt|cmc|penalty|augl|cmopt] "
                "[--threads T] [--json FILE] [--print-level N] [--max-iter N] "
                "[--max-cpu-time S] [--curvature 0|1] [--scaling 0|1] [--step-qp-iterations N]\n"
-               "  --curvature: cmc only, the constraints' curvature in the model (default 1)\n"
-               "  --scaling: cmc only, Jacobi scaling of the variables (default 1)\n"
-               "  --step-qp-iterations: cmc only, the step QP's active-set iterations per step\n"
+               "  --max-iter: cmc's LM only (the baselines keep the reference's round caps)\n"
+               "  --curvature, --scaling, --step-qp-iterations: cmc's LM and the baselines' rounds\n"
+               "  --curvature: the constraints' curvature in the model (default 1)\n"
+               "  --scaling: Jacobi scaling of the variables (default 1)\n"
+               "  --step-qp-iterations: the step QP's active-set iterations per step\n"
                "    (default 20; 0: the QP's own cap, 3 (rows + variables) + 10)\n");
 }
 
@@ -218,7 +288,9 @@ int main(int argc, char** argv) {
     if (a.solver == s.first) solve = s.second;
   }
   if (solve == nullptr) {
-    std::fprintf(stderr, "chain_trajectory: unknown solver '%s' (ipopt or cmc)\n", a.solver.c_str());
+    std::fprintf(stderr,
+                 "chain_trajectory: unknown solver '%s' (ipopt, cmc, penalty, augl, cmopt)\n",
+                 a.solver.c_str());
     return 1;
   }
 

@@ -35,6 +35,7 @@
 #pragma once
 
 #include "cmc/autodiff.hpp"
+#include "cmc/bounds.hpp"
 #include "cmc/callbacks.hpp"
 #include "cmc/cost.hpp"
 #include "cmc/functor.hpp"

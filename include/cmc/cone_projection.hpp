@@ -43,8 +43,9 @@ QpInfo ProjectOntoCone(const KMat& K, const DVec& d, TVec* theta, Mask* active,
     scale[i] = internal::InverseRowNorm(K.row(i));
     qp.row_norm[i] = scale[i] > 0.0 ? 1.0 / scale[i] : 0.0;
   }
-  const MatrixMax<N, Dynamic, KMat::MaxColsAtCompileTime, MaxRows> Et =
-      K.transpose() * scale.asDiagonal();
+  MatrixMax<N, Dynamic, KMat::MaxColsAtCompileTime, MaxRows> Et(K.cols(), m);
+  for (int i = 0; i < m; ++i)
+    for (int j = 0; j < Et.rows(); ++j) Et(j, i) = K(i, j) * scale[i];
   // The normal equations first (fast); if their answer fails the certificate, the QR path
   // (accurate for nearly parallel rows), warm-started from what the first found.
   QpInfo info;
@@ -53,7 +54,7 @@ QpInfo ProjectOntoCone(const KMat& K, const DVec& d, TVec* theta, Mask* active,
   for (int pass = 0; pass < 2; ++pass) {
     info = internal::NnlsSolve(Et, f, &mu, active, -1, internal::kDualTolerance, pass == 0);
     t = dv;
-    t.noalias() += Et.lazyProduct(mu);
+    t.noalias() += internal::Mul(Et, mu);
     lambda = mu.cwiseProduct(scale);
     if (info.status == QpStatus::kNumericalFailure) continue;
     info.status = internal::Certify(qp, info.status, active, &t, &lambda);

@@ -83,7 +83,7 @@ EvalStatus EvaluateCostGradient(const C& cost, const Vector<kCostInputSize<C>>& 
     const EvalStatus s = EvaluateJacobian(cost.residual, x, &r, &J);
     if (s != EvalStatus::kOk) return s;
     *f = 0.5 * r.squaredNorm();
-    *grad = J.transpose() * r;
+    *grad = internal::Mul(J.transpose(), r);
     return grad->allFinite() && std::isfinite(*f) ? EvalStatus::kOk : EvalStatus::kNonFinite;
   } else {
     Vector<1> v;

@@ -107,7 +107,7 @@ QpInfo LeastDistanceDual(const GMat& G, const BVec& b, UVec* u, Mask* active, LV
   info = Nnls(E, f, &mu, active, -1, kDualTolerance);
   if (info.status == QpStatus::kNumericalFailure) return info;
   Vector<SizeAdd(P, 1)> r = f;
-  r.noalias() = E.lazyProduct(mu) - f;
+  r.noalias() = internal::Mul(E, mu) - f;
   // |r| = 1 / sqrt(1 + |u|^2) when feasible, 0 when not. Near zero, recompute mu on the passive
   // set by QR (backward stable) before deciding, whichever factorization the NNLS ended on; kept
   // (round-off negatives set to 0) only if its residual is smaller.
@@ -116,7 +116,7 @@ QpInfo LeastDistanceDual(const GMat& G, const BVec& b, UVec* u, Mask* active, LV
     LeastSquaresOnColumns(E, f, *active, &z);
     z = z.cwiseMax(0.0);
     Vector<SizeAdd(P, 1)> rz = f;
-    rz.noalias() = E.lazyProduct(z) - f;
+    rz.noalias() = internal::Mul(E, z) - f;
     if (rz.norm() < r.norm()) {
       mu = z;
       r = rz;
@@ -171,7 +171,7 @@ QpStatus PrimalFallback(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
     for (int from = 0; from < starts && phase != QpStatus::kSolved; ++from) {
       const XVec origin = from == 0 ? zero : *x;
       BoundedVector<MaxM> shifted = qp.b;
-      if (from == 1) shifted.noalias() -= qp.A.lazyProduct(origin);
+      if (from == 1) shifted.noalias() -= internal::Mul(qp.A, origin);
       XVec v;
       LVec mu;
       w = *working;

@@ -261,11 +261,13 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
   }
 
   /// v = B theta.
-  Point ToAmbient(const Frame& frame, const Tangent& theta) const { return frame.basis.lazyProduct(theta); }
+  Point ToAmbient(const Frame& frame, const Tangent& theta) const {
+    return internal::Mul(frame.basis, theta);
+  }
 
   /// B^T grad f (eq. 9): the differential in tangent coordinates.
   Tangent ToTangent(const Frame& frame, const Point& ambient) const {
-    return frame.basis.transpose().lazyProduct(ambient);
+    return internal::Mul(frame.basis.transpose(), ambient);
   }
 
   /// theta = argmin_{theta in Omega} |theta - d|^2 (eq. 10 with d = -B^T grad f gives the
@@ -313,7 +315,7 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     if (s != EvalStatus::kOk) return s;
     *out = Point::Zero(y.size());
     if (num_equalities_ > 0 && frame.equality_multipliers.size() == num_equalities_)
-      *out += Jh.transpose().lazyProduct(frame.equality_multipliers);
+      *out += internal::Mul(Jh.transpose(), frame.equality_multipliers);
     if constexpr (kNumInequalities != 0) {
       for (int k = 0; k < frame.cone_multipliers.size(); ++k)
         *out += frame.cone_multipliers[k] * Jg.row(frame.active[k]).transpose();
@@ -346,7 +348,7 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
       }
       ++*evaluations;
       if (s != EvalStatus::kOk) return s;
-      C.col(j) = frame.basis.transpose().lazyProduct(Point((cj - c0) / step));
+      C.col(j) = internal::Mul(frame.basis.transpose(), Point((cj - c0) / step));
     }
     A->block(offset, offset, n, n) -= 0.5 * (C + C.transpose());
     return EvalStatus::kOk;

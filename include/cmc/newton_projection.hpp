@@ -101,7 +101,7 @@ struct ViolatedRows {
   /// than `kappa` of it: |J_V^T c_V| (1 + |y|) <= kappa |c_V|^2. Scale-free in the functors and
   /// true at a local minimum of the violation and at a saddle (the axis of a symmetric start).
   bool Stationary(double y_norm, double kappa) const {
-    const typename M::Point grad = J.transpose().lazyProduct(c);
+    const typename M::Point grad = internal::Mul(J.transpose(), c);
     return grad.norm() * (1.0 + y_norm) <= kappa * c.squaredNorm();
   }
 
@@ -112,14 +112,14 @@ struct ViolatedRows {
     using Point = typename M::Point;
     const int k = rows();
     if (k == 0) return Point::Zero(J.cols());
-    BoundedMatrix<MaxK, MaxK> A = J.lazyProduct(J.transpose());
+    BoundedMatrix<MaxK, MaxK> A = internal::Mul(J, J.transpose());
     double largest = 0.0;
     for (int i = 0; i < k; ++i) largest = std::max(largest, A(i, i));
     if (!(largest > 0.0)) return Point::Zero(J.cols());
     A.diagonal().array() += lm * largest;
     Cholesky<Dynamic, MaxK> chol;
     if (!chol.Compute(A)) return Point::Zero(J.cols());
-    return -(J.transpose().lazyProduct(chol.Solve(c)));
+    return -(internal::Mul(J.transpose(), chol.Solve(c)));
   }
 };
 
@@ -415,25 +415,25 @@ class NewtonProjection {
         Vector<M::kTangentSize> c;
         internal::Cholesky<M::kTangentSize> chol;
         if (curved) {
-          const Matrix<N, M::kTangentSize> HNb = H.lazyProduct(Nb);
-          W.noalias() = Nb.transpose().lazyProduct(HNb);
-          c.noalias() = HNb.transpose().lazyProduct(d_p);  // Nb^T H d_p (H symmetric)
-          c.noalias() -= Nb.transpose().lazyProduct(r);
+          const Matrix<N, M::kTangentSize> HNb = internal::Mul(H, Nb);
+          W.noalias() = internal::Mul(Nb.transpose(), HNb);
+          c.noalias() = internal::Mul(HNb.transpose(), d_p);  // Nb^T H d_p (H symmetric)
+          c.noalias() -= internal::Mul(Nb.transpose(), r);
           if (!chol.Compute(W)) curved = false;
         }
         const auto gauss_newton = [&]() {
           H.setIdentity();
           W.setIdentity(nt, nt);
-          c.noalias() = Nb.transpose().lazyProduct(Point(d_p - r));
+          c.noalias() = internal::Mul(Nb.transpose(), Point(d_p - r));
           chol.Compute(W);
         };
         if (!curved) gauss_newton();
         if constexpr (NG == 0) {
-          d = d_p + Nb.lazyProduct(chol.Solve(Vector<M::kTangentSize>(-c)));
+          d = d_p + internal::Mul(Nb, chol.Solve(Vector<M::kTangentSize>(-c)));
           solved = true;
         } else {
-          BoundedRowsMatrix<NG, M::kTangentSize> G = s.J_g_x.lazyProduct(Nb);
-          BoundedVector<NG> b = -s.g - s.J_g_x.lazyProduct(d_p);
+          BoundedRowsMatrix<NG, M::kTangentSize> G = internal::Mul(s.J_g_x, Nb);
+          BoundedVector<NG> b = -s.g - internal::Mul(s.J_g_x, d_p);
           // A row that the normal step already satisfies and whose gradient is (nearly) normal
           // to {h = 0} touches the set tangentially (the unit circle with y >= -1 at (0, -1)):
           // its null-space row is noise that would block one direction along the set where
@@ -459,7 +459,7 @@ class NewtonProjection {
             qp = SolveConvexQp(W, c, G, b, &w, &working, &lambda);
           }
           if (qp.status == QpStatus::kSolved || qp.status == QpStatus::kMaxIterations) {
-            d = d_p + Nb.lazyProduct(w);
+            d = d_p + internal::Mul(Nb, w);
             solved = qp.status == QpStatus::kSolved;
           } else {
             qp_failed = true;
@@ -486,9 +486,9 @@ class NewtonProjection {
       // Multipliers of this step (equalities by least squares on the QP's stationarity
       // H d + y - z = J_h^T nu + J_g^T lambda): they give the next Hessian and the penalty rho.
       {
-        Point resid = H.lazyProduct(d) - r;
+        Point resid = internal::Mul(H, d) - r;
         if constexpr (NG != 0) {
-          if (ng > 0) resid -= s.J_g_x.transpose().lazyProduct(lambda);
+          if (ng > 0) resid -= internal::Mul(s.J_g_x.transpose(), lambda);
         }
         nu = qr.LeastSquares(resid);
         // Plain loops: GCC 12 warns (-Warray-bounds) on Eigen's reduction over a 1-vector.
@@ -736,7 +736,7 @@ class NewtonProjection {
         const double length = step.norm();
         if (length > kMaxRestorationStep * scale) step *= kMaxRestorationStep * scale / length;
         // Decrease of the linear model 0.5 |c + J d|^2.
-        const double predicted = theta0 - 0.5 * (v.c + v.J.lazyProduct(step)).squaredNorm();
+        const double predicted = theta0 - 0.5 * (v.c + internal::Mul(v.J, step)).squaredNorm();
         const Point trial = s->y + step;
         if (predicted > 0.0 && step.allFinite() &&
             cmc.Evaluate(trial, &h, &g) == EvalStatus::kOk) {
@@ -814,13 +814,13 @@ class NewtonProjection {
     if (k == nh) return Restoration::kStuck;
     J.conservativeResize(k, Eigen::NoChange);
     target.conservativeResize(k);
-    BoundedMatrix<MaxK, MaxK> A = J.lazyProduct(J.transpose());
+    BoundedMatrix<MaxK, MaxK> A = internal::Mul(J, J.transpose());
     double largest = 0.0;
     for (int i = 0; i < k; ++i) largest = std::max(largest, A(i, i));
     A.diagonal().array() += std::max(kMinLm * largest, 1e-300);
     internal::Cholesky<Dynamic, MaxK> chol;
     if (!chol.Compute(A)) return Restoration::kStuck;
-    const Point trial = s->y - J.transpose().lazyProduct(chol.Solve(target));
+    const Point trial = s->y - internal::Mul(J.transpose(), chol.Solve(target));
     typename M::EqualityValues h;
     typename M::InequalityValues g;
     if (!trial.allFinite() || cmc.Evaluate(trial, &h, &g) != EvalStatus::kOk ||

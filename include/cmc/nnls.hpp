@@ -180,7 +180,7 @@ class NnlsGram {
     G_.resize(m, m);
     for (int i = 0; i < m; ++i)
       for (int j = 0; j <= i; ++j) G_(i, j) = G_(j, i) = E.col(i).dot(E.col(j));
-    q_ = E.transpose().lazyProduct(f);
+    q_ = internal::Mul(E.transpose(), f);
     col_norm_.resize(m);
     for (int j = 0; j < m; ++j) col_norm_[j] = std::sqrt(G_(j, j));
     f_norm_ = f.norm();
@@ -224,7 +224,7 @@ class NnlsGram {
   /// |E_j| (|f| + sum_k |E_k| u_k) bounds its round-off.
   template <class EMat, class FVec, class UVec, class WVec>
   void Gradient(const EMat&, const FVec&, const UVec& u, WVec* w, WVec* err) const {
-    w->noalias() = q_ - G_.lazyProduct(u);
+    w->noalias() = q_ - internal::Mul(G_, u);
     *err = (f_norm_ + col_norm_.dot(u)) * col_norm_;
   }
 
@@ -381,13 +381,22 @@ inline constexpr double kDualTolerance = 64 * std::numeric_limits<double>::epsil
 // 1 / |row|, or 0 for a zero row (or one whose reciprocal norm is not representable): the
 // QPs normalize their rows with it. The plain norm squares the entries; outside 1e+-150 it would
 // under- or overflow.
+// The rare path scales by the largest entry by hand: Eigen's stableNorm would instantiate its
+// blocked kernel (a 4096-entry buffer type) per row type, ~3% of a small program's compile time.
 template <class Row>
 double InverseRowNorm(const Row& row) {
   const double norm = row.norm();
   if (norm > 1e-150 && norm < 1e150) return 1.0 / norm;
-  const double stable = row.stableNorm();  // rare: kept off the common path's instructions
-  const double inv = 1.0 / stable;
-  return stable > 0.0 && std::isfinite(inv) ? inv : 0.0;
+  double big = 0.0;
+  for (Eigen::Index i = 0; i < row.size(); ++i) big = std::max(big, std::abs(row.coeff(i)));
+  if (!(big > 0.0) || !std::isfinite(big)) return 0.0;
+  double sum = 0.0;
+  for (Eigen::Index i = 0; i < row.size(); ++i) {
+    const double t = row.coeff(i) / big;
+    sum += t * t;
+  }
+  const double inv = 1.0 / (big * std::sqrt(sum));
+  return std::isfinite(inv) ? inv : 0.0;
 }
 
 }  // namespace internal

@@ -93,6 +93,7 @@ enum class BuildStatus {
   kBadOutputSize,      // output_size() < 0
   kBadSigma,           // a cost's sigma is not finite and positive
   kBadInitialValue,    // AddVariable: empty, not a column, wrong run-time size, or NaN/Inf
+  kBadBounds,          // AddBounds: wrong size, NaN, or a lower bound above its upper bound
 };
 
 inline const char* ToString(BuildStatus s) {
@@ -105,6 +106,7 @@ inline const char* ToString(BuildStatus s) {
     case BuildStatus::kBadOutputSize: return "negative output size";
     case BuildStatus::kBadSigma: return "sigma is not finite and positive";
     case BuildStatus::kBadInitialValue: return "bad initial value";
+    case BuildStatus::kBadBounds: return "bad bounds";
   }
   return "unknown";
 }
@@ -273,7 +275,95 @@ struct HandleRef {
   std::uint64_t owner;
 };
 
+// The finite bounds of one variable as rows sign_r (x[index_r] - value_r) >= 0 (built by
+// Problem::AddBounds). The analytic Jacobian makes the rows unit vectors without AD.
+template <int N>
+struct VariableBounds {
+  static constexpr int kInputSize = N;
+  static constexpr int kOutputSize = Dynamic;
+  int size = N == Dynamic ? 0 : N;
+  std::vector<int> index;
+  std::vector<double> sign, value;
+
+  void Add(int i, double s, double v) {
+    index.push_back(i);
+    sign.push_back(s);
+    value.push_back(v);
+  }
+  int input_size() const { return size; }
+  int output_size() const { return static_cast<int>(index.size()); }
+
+  template <class T>
+  bool operator()(const Vector<N, T>& x, Vector<Dynamic, T>& g) const {
+    if (x.size() != size) return false;
+    g.resize(output_size());
+    for (std::size_t r = 0; r < index.size(); ++r)
+      g[static_cast<Eigen::Index>(r)] = sign[r] * (x[index[r]] - value[r]);
+    return true;
+  }
+  bool Jacobian(const Vector<N>& x, Vector<Dynamic>& g, Matrix<Dynamic, N>& J) const {
+    if (!(*this)(x, g)) return false;
+    J.setZero(output_size(), size);
+    for (std::size_t r = 0; r < index.size(); ++r)
+      J(static_cast<Eigen::Index>(r), index[r]) = sign[r];
+    return true;
+  }
+};
+
+// A constraint factor's rows as a least-squares residual (see Problem::Relaxed):
+// r_i = scale c_i - shift_i, or, with hinge, min(scale c_i - shift_i, 0).
+class RelaxedFactor final : public FactorBase {
+ public:
+  RelaxedFactor(std::shared_ptr<const FactorBase> inner, int rows, int cols, bool hinge,
+                double scale, std::vector<double> shift)
+      : inner_(std::move(inner)), rows_(rows), cols_(cols), hinge_(hinge), scale_(scale),
+        shift_(std::move(shift)) {}
+
+  EvalStatus Evaluate(const double* base, const int* offsets, double* out,
+                      double* J_out_x) const override {
+    const EvalStatus s = inner_->Evaluate(base, offsets, out, J_out_x);
+    if (s != EvalStatus::kOk) return s;
+    for (int i = 0; i < rows_; ++i) {
+      const double v = scale_ * out[i] - (shift_.empty() ? 0.0 : shift_[At(i)]);
+      const bool off = hinge_ && v >= 0.0;  // a satisfied inequality adds nothing
+      out[i] = off ? 0.0 : v;
+      if (J_out_x == nullptr) continue;
+      double* row = J_out_x + static_cast<std::ptrdiff_t>(i) * cols_;
+      for (int j = 0; j < cols_; ++j) row[j] = off ? 0.0 : scale_ * row[j];
+    }
+    return EvalStatus::kOk;
+  }
+  double Violation(const double* base, const int* offsets, bool) const override {
+    // A cost has no violation of its own; this is |r|_inf, for completeness.
+    std::vector<double> out(At(rows_ > 0 ? rows_ : 1));
+    if (Evaluate(base, offsets, out.data(), nullptr) != EvalStatus::kOk)
+      return std::numeric_limits<double>::infinity();
+    double v = 0.0;
+    for (int i = 0; i < rows_; ++i) v = std::max(v, std::abs(out[At(i)]));
+    return v;
+  }
+
+ private:
+  static std::size_t At(int i) { return static_cast<std::size_t>(i); }
+  std::shared_ptr<const FactorBase> inner_;
+  int rows_, cols_;
+  bool hinge_;
+  double scale_;
+  std::vector<double> shift_;
+};
+
 }  // namespace internal
+
+/// One least-squares cost made of a constraint factor's rows c (Problem::Relaxed): the cost is
+/// 0.5 |r / sigma|^2 with r_i = c_i / tolerance - shift_i, or, with hinge (for an inequality
+/// c >= 0), r_i = min(c_i / tolerance - shift_i, 0).
+struct PenaltyTerm {
+  int factor = -1;            // a constraint factor of the source problem
+  bool hinge = false;
+  double tolerance = 1.0;     // c is measured in units of its tolerance
+  double sigma = 1.0;         // 1 / sqrt(mu) for a penalty weight mu
+  std::vector<double> shift;  // per row; empty: zero
+};
 
 class Problem {
  public:
@@ -349,6 +439,53 @@ class Problem {
     return AddFactor(FactorKind::kInequality, std::move(f), 1.0, variables...);
   }
 
+  /// lower <= v <= upper, entry by entry; -infinity / +infinity mean "no bound". One
+  /// inequality factor whose rows (one per finite bound: x_i - lower_i, then upper_i - x_i)
+  /// are unit vectors, evaluated without AD. Bounds with no finite entry add nothing (the
+  /// returned id is -1, the status kOk); a wrong size, a NaN or lower_i >= upper_i is
+  /// rejected with kBadBounds.
+  template <int N, class L, class U>
+  FactorId AddBounds(const Variable<N>& v, const Eigen::MatrixBase<L>& lower,
+                     const Eigen::MatrixBase<U>& upper) {
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    const int call = factor_calls_;
+    auto reject = [&](const std::string& message) {
+      ++factor_calls_;
+      errors_.push_back("AddBounds (factor call #" + std::to_string(call) + "): " + message);
+      return FactorId{-1, BuildStatus::kBadBounds};
+    };
+    internal::VariableBounds<N> bounds;
+    // An invalid handle is reported by AddFactor, as for any factor.
+    if (!v.valid()) return AddFactor(FactorKind::kInequality, std::move(bounds), 1.0, v);
+    const int n = v.size();
+    if (lower.size() != n || upper.size() != n || lower.cols() != 1 || upper.cols() != 1) {
+      return reject("the variable has " + std::to_string(n) + " entries, the bounds " +
+                    std::to_string(lower.size()) + " and " + std::to_string(upper.size()));
+    }
+    bounds.size = n;
+    for (int i = 0; i < n; ++i) {
+      const double lo = static_cast<double>(lower.coeff(i));
+      const double hi = static_cast<double>(upper.coeff(i));
+      // lo >= hi covers lo = +inf and hi = -inf, and lo == hi: two opposite active rows have
+      // dependent gradients (no strict interior); a fixed entry is an equality.
+      if (std::isnan(lo) || std::isnan(hi) || lo >= hi) {
+        return reject("entry " + std::to_string(i) + ": the bounds [" + std::to_string(lo) +
+                      ", " + std::to_string(hi) +
+                      "] are NaN, reversed or equal (fix an entry with an equality)");
+      }
+      if (lo > -kInf) bounds.Add(i, 1.0, lo);
+    }
+    for (int i = 0; i < n; ++i) {
+      const double hi = static_cast<double>(upper.coeff(i));
+      if (hi < kInf) bounds.Add(i, -1.0, hi);
+    }
+    if (bounds.output_size() == 0) {
+      ++factor_calls_;
+      return FactorId{-1, BuildStatus::kOk};
+    }
+    return AddFactor(FactorKind::kInequality, std::move(bounds), 1.0, v);
+  }
+
   /// The cost 0.5 |r(blocks) / sigma|^2 (sigma: the residual's standard deviation).
   template <class F, class Sigma, class... Vs>
   FactorId AddCost(F f, Sigma sigma, const Vs&... variables) {
@@ -362,6 +499,54 @@ class Problem {
     } else {
       return FactorId{};
     }
+  }
+
+  /// The problem over the same variables, starting at x, with the same costs, in which the
+  /// constraint factors named by `terms` become those costs (several terms may name one
+  /// factor) and every other constraint factor stays a constraint. The factors are shared,
+  /// not copied. Finalized; empty and invalid (errors()) if a term is bad. How the penalty,
+  /// augmented Lagrangian and CM-Opt baselines of cmc/sparse/baselines.hpp are built.
+  Problem Relaxed(const Eigen::Ref<const Eigen::VectorXd>& x,
+                  const std::vector<PenaltyTerm>& terms) const {
+    Problem out;
+    std::vector<char> relaxed(factors_.size(), 0);
+    for (const PenaltyTerm& t : terms) {
+      const bool known = t.factor >= 0 && t.factor < num_factors() &&
+                         factors_[At(t.factor)].kind != FactorKind::kCost;
+      if (!known || !(t.tolerance > 0.0) || !(t.sigma > 0.0) || !std::isfinite(t.sigma) ||
+          (!t.shift.empty() &&
+           static_cast<int>(t.shift.size()) != factors_[At(t.factor)].num_rows)) {
+        out.errors_.push_back("Relaxed: term for factor " + std::to_string(t.factor) +
+                              " is not a constraint factor, or has a bad tolerance, sigma or "
+                              "shift size");
+        return out;
+      }
+      relaxed[At(t.factor)] = 1;
+    }
+    if (x.size() != ambient_size_) {
+      out.errors_.push_back("Relaxed: x has the wrong size");
+      return out;
+    }
+    out.var_sizes_ = var_sizes_;
+    out.var_offsets_ = var_offsets_;
+    out.ambient_size_ = ambient_size_;
+    out.initial_.assign(x.data(), x.data() + x.size());
+    out.variable_calls_ = num_variables();
+    for (std::size_t id = 0; id < factors_.size(); ++id) {
+      const FactorInfo& f = factors_[id];
+      if (relaxed[id]) continue;
+      out.AddModel(f.kind, f.sigma, f.variables, f.block_sizes, f.num_rows, models_[id]);
+    }
+    for (const PenaltyTerm& t : terms) {
+      const FactorInfo& f = factors_[At(t.factor)];
+      out.AddModel(FactorKind::kCost, t.sigma, f.variables, f.block_sizes, f.num_rows,
+                   std::make_shared<internal::RelaxedFactor>(models_[At(t.factor)], f.num_rows,
+                                                             f.num_columns, t.hinge,
+                                                             1.0 / t.tolerance, t.shift));
+    }
+    out.factor_calls_ = out.num_factors();
+    out.Finalize();
+    return out;
   }
 
   /// True when every Add* so far succeeded; otherwise `why` gets the first error.
@@ -593,21 +778,32 @@ class Problem {
                     "sigma is " + std::to_string(sigma) + ", must be finite and positive");
     }
 
+    std::vector<int> ids;
+    for (std::size_t k = 0; k < K; ++k) ids.push_back(refs[k].id);
+    return AddModel(kind, sigma, ids, std::vector<int>(sizes.begin(), sizes.end()), rows,
+                    std::make_shared<internal::FactorModel<F>>(std::move(f), sizes, rows));
+  }
+
+  // Records a checked factor: its blocks are the variables `ids` of sizes `sizes`.
+  FactorId AddModel(FactorKind kind, double sigma, const std::vector<int>& ids,
+                    const std::vector<int>& sizes, int rows,
+                    std::shared_ptr<const internal::FactorBase> model) {
     const int id = num_factors();
     FactorInfo info;
     Layout layout;
     info.kind = kind;
     info.num_rows = rows;
-    info.num_columns = total;
     info.sigma = sigma;
     int column = 0;
-    for (std::size_t k = 0; k < K; ++k) {
-      info.variables.push_back(refs[k].id);
+    for (std::size_t k = 0; k < ids.size(); ++k) {
+      info.variables.push_back(ids[k]);
       info.block_sizes.push_back(sizes[k]);
       info.column_offsets.push_back(column);
-      layout.global_offsets.push_back(var_offsets_[At(refs[k].id)]);
+      layout.global_offsets.push_back(var_offsets_[At(ids[k])]);
       column += sizes[k];
     }
+    info.num_columns = column;
+    const int total = column;
     if (kind == FactorKind::kCost) {
       info.row_offset = num_cost_rows_;
       info.cost_index = static_cast<int>(costs_.size());
@@ -622,7 +818,7 @@ class Problem {
     }
     factors_.push_back(std::move(info));
     layouts_.push_back(std::move(layout));
-    models_.push_back(std::make_unique<internal::FactorModel<F>>(std::move(f), sizes, rows));
+    models_.push_back(std::move(model));
     Touch();
     return FactorId{id, BuildStatus::kOk};
   }
@@ -651,7 +847,8 @@ class Problem {
 
   std::vector<FactorInfo> factors_;
   std::vector<Layout> layouts_;
-  std::vector<std::unique_ptr<const internal::FactorBase>> models_;
+  // Immutable once added; shared with the problems Relaxed() makes.
+  std::vector<std::shared_ptr<const internal::FactorBase>> models_;
   std::vector<CostFactor> costs_;
   int num_cost_rows_ = 0;
   int cost_jacobian_size_ = 0;

@@ -68,7 +68,7 @@ QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b,
   const Vector<N> Linv_c = llt.SolveL(cv);
   using GtMat = MatrixMax<N, Dynamic, MaxN, MaxM>;
   const GtMat Gt = llt.SolveL(GtMat(A.transpose()));  // G = A L^-T
-  const BoundedVector<MaxM> bb = b + Gt.transpose().lazyProduct(Linv_c);
+  const BoundedVector<MaxM> bb = b + internal::Mul(Gt.transpose(), Linv_c);
   Vector<N> u;
   info = internal::LeastDistanceDual(Gt.transpose(), bb, &u, active, &lam);
   const internal::FactoredHessian<HMat, internal::Cholesky<N, MaxN>> hess{H, llt, H.norm()};

@@ -10,6 +10,8 @@
 //   cmc::BoundedVector<4> active;                // 0..4 entries, storage on the stack
 #pragma once
 
+#include <type_traits>
+
 #include <Eigen/Core>
 
 namespace cmc {
@@ -76,6 +78,29 @@ template <int MaxN>
 using FlagList = BoundedVector<MaxN, bool>;
 
 namespace internal {
+
+// a * b as a plain matrix, by index loops. Used instead of Eigen's lazyProduct in the small
+// kernels: a product expression instantiates Eigen's product evaluators per operand type,
+// which made up a large share of the compile time of a small program; these loops instantiate
+// one function per operand pair and are as fast at cmc's sizes (a few to tens of rows).
+template <class A, class B>
+auto Mul(const A& a, const B& b) {
+  static_assert(std::is_same<typename A::Scalar, double>::value &&
+                    std::is_same<typename B::Scalar, double>::value,
+                "cmc: internal: Mul accumulates in double");
+  using R = MatrixMax<A::RowsAtCompileTime, B::ColsAtCompileTime, A::MaxRowsAtCompileTime,
+                      B::MaxColsAtCompileTime>;
+  const Eigen::Index rows = a.rows(), cols = b.cols(), inner = a.cols();
+  R out(rows, cols);
+  for (Eigen::Index c = 0; c < cols; ++c) {
+    for (Eigen::Index r = 0; r < rows; ++r) {
+      double s = 0.0;
+      for (Eigen::Index k = 0; k < inner; ++k) s += a.coeff(r, k) * b.coeff(k, c);
+      out.coeffRef(r, c) = s;
+    }
+  }
+  return out;
+}
 
 // The first n entries of a bounded list as a new list. (Eigen's head() asserts on lists whose
 // maximum size is 0, e.g. the active set of a Cmc without inequalities, in debug builds.)

@@ -245,8 +245,6 @@ inline IterationSummary StartRow(const Summary& summary, double f, double gradie
   return row;
 }
 
-// Fills the final fields of the summary and moves it out (the driver returns right after; a
-// copy would allocate for the message and a long active set).
 // Summary::equality_multipliers and inequality_multipliers at a frame whose cone projection of
 // -B^T grad is done (grad: the cost's ambient gradient there). No heap use for fixed sizes.
 template <class M>
@@ -283,6 +281,8 @@ Options TightPreset(int max_iterations) {
   return o;
 }
 
+// Fills the final fields of the summary and moves it out (the driver returns right after; a
+// copy would allocate for the message and a long active set).
 inline Summary Finish(Summary* summary, TerminationType t, double f, double gradient_norm,
                       const Stopwatch& clock) {
   summary->termination = t;

@@ -306,6 +306,10 @@ class FactorModel final : public FactorBase {
   using Blocks = typename Traits::Blocks;
   static constexpr int kNumBlocks = Traits::kNumBlocks;
   static constexpr int kOut = Traits::kOutputSize;
+  // The hand-written Jacobian of a one-block functor in the form of cmc/functor.hpp
+  // (kInputSize) replaces AD here too, evaluated as cmc::EvaluateJacobian evaluates it.
+  static constexpr bool kAnalytic = kNumBlocks == 1 && HasInputSize<F>::value &&
+                                    HasAnalyticJacobian<F, Blocks::kSizes[0], kOut>::value;
 
   /// sizes: the run-time block sizes, already checked against the variables by the Problem.
   FactorModel(F f, const std::array<int, kNumBlocks>& sizes, int rows)
@@ -331,7 +335,11 @@ class FactorModel final : public FactorBase {
     if (J_out_x == nullptr) {
       return Values(base, offsets, out, std::make_index_sequence<kNumBlocks>{});
     }
-    return Jacobian(base, offsets, out, J_out_x, std::make_index_sequence<kNumBlocks>{});
+    if constexpr (kAnalytic) {
+      return AnalyticJacobian(base, offsets, out, J_out_x);
+    } else {
+      return Jacobian(base, offsets, out, J_out_x, std::make_index_sequence<kNumBlocks>{});
+    }
   }
 
   double Violation(const double* base, const int* offsets, bool inequality) const override {
@@ -397,6 +405,21 @@ class FactorModel final : public FactorBase {
       }
     }
     if (!AllFinite(out, rows_) || !AllFinite(J, rows_ * cols_)) return EvalStatus::kNonFinite;
+    return EvalStatus::kOk;
+  }
+
+  EvalStatus AnalyticJacobian(const double* base, const int* offsets, double* out,
+                              double* J) const {
+    constexpr int In = Blocks::kSizes[0];
+    const Vector<In> x = Eigen::Map<const Vector<In>>(base + offsets[0], sizes_[0]);
+    Vector<kOut> y;
+    Matrix<kOut, In> J_y_x;
+    const EvalStatus s = cmc::EvaluateJacobian(f_, x, &y, &J_y_x);
+    if (s != EvalStatus::kOk) return s;
+    for (int i = 0; i < rows_; ++i) {
+      out[i] = y[i];
+      for (int j = 0; j < cols_; ++j) J[static_cast<std::ptrdiff_t>(i) * cols_ + j] = J_y_x(i, j);
+    }
     return EvalStatus::kOk;
   }
 

@@ -47,7 +47,7 @@ struct FactoredHessian {
   double norm;  // |H|_F, the scale of H x in the stationarity test
 
   template <class V>
-  V Apply(const V& x) const { return V(H.lazyProduct(x)); }
+  V Apply(const V& x) const { return V(internal::Mul(H, x)); }
   template <class V>
   V SolveL(V v) const { return llt.SolveL(std::move(v)); }
   template <class V>

@@ -27,6 +27,10 @@ class HouseholderQr {
   using ColVec = Vector<Rows>;
   using Coeffs = BoundedVector<MaxCols>;
 
+  // The loops index coefficients directly rather than through Eigen block expressions: each
+  // distinct block type (a tail of a column of a fixed-size matrix, its transpose, a lazy
+  // product with it) is a separate instantiation, and these few loops accounted for ~5% of the
+  // compile time of a small program.
   template <class A>
   void Compute(const A& a) {
     qr_ = a;
@@ -34,22 +38,22 @@ class HouseholderQr {
     const int r = std::min(m, k);
     tau_.setZero(r);
     for (int j = 0; j < r; ++j) {
-      const int below = m - j - 1;
       const double x0 = qr_(j, j);
-      const double tail = below > 0 ? qr_.col(j).tail(below).squaredNorm() : 0.0;
+      double tail = 0.0;
+      for (int i = j + 1; i < m; ++i) tail += qr_(i, j) * qr_(i, j);
       const double norm = std::sqrt(x0 * x0 + tail);
       if (norm == 0.0) continue;  // zero column: H = I, R_jj = 0
       const double alpha = x0 > 0.0 ? -norm : norm;
       const double v0 = x0 - alpha;
-      if (below > 0) qr_.col(j).tail(below) /= v0;
+      for (int i = j + 1; i < m; ++i) qr_(i, j) /= v0;
       tau_[j] = (alpha - x0) / alpha;
       qr_(j, j) = alpha;
       for (int c = j + 1; c < k; ++c) {
         double s = qr_(j, c);
-        if (below > 0) s += qr_.col(j).tail(below).dot(qr_.col(c).tail(below));
+        for (int i = j + 1; i < m; ++i) s += qr_(i, j) * qr_(i, c);
         s *= tau_[j];
         qr_(j, c) -= s;
-        if (below > 0) qr_.col(c).tail(below) -= s * qr_.col(j).tail(below);
+        for (int i = j + 1; i < m; ++i) qr_(i, c) -= s * qr_(i, j);
       }
     }
   }
@@ -61,28 +65,28 @@ class HouseholderQr {
   /// v <- H_j v for j = first, ..., last - 1 (ascending applies Q^T, descending applies Q).
   template <class V>
   void ApplyReflection(int j, V* v) const {
-    const int below = rows() - j - 1;
+    const int m = rows();
     double s = (*v)[j];
-    if (below > 0) s += qr_.col(j).tail(below).dot(v->tail(below));
+    for (int i = j + 1; i < m; ++i) s += qr_(i, j) * (*v)[i];
     s *= tau_[j];
     (*v)[j] -= s;
-    if (below > 0) v->tail(below) -= s * qr_.col(j).tail(below);
+    for (int i = j + 1; i < m; ++i) (*v)[i] -= s * qr_(i, j);
   }
 
-  /// B <- Q_count B for a block of columns at once (Q_count = H_0 ... H_{count-1}): one rank-one
-  /// update per reflection instead of one pass per column.
+  /// B <- Q_count B for a block of columns at once (Q_count = H_0 ... H_{count-1}).
   template <class B>
   void ApplyQToColumns(B* b, int count) const {
+    const int m = rows();
+    const int nc = static_cast<int>(b->cols());
     for (int j = count - 1; j >= 0; --j) {
       if (tau_[j] == 0.0) continue;
-      const int below = rows() - j - 1;
-      auto w = b->row(j).eval();  // w = tau v^T B with v = [1; stored tail]
-      // lazyProduct: a plain product would dispatch to Eigen's blocked GEMV, slow at this size.
-      if (below > 0)
-        w.noalias() += qr_.col(j).tail(below).transpose().lazyProduct(b->bottomRows(below));
-      w *= tau_[j];
-      b->row(j) -= w;
-      if (below > 0) b->bottomRows(below).noalias() -= qr_.col(j).tail(below) * w;
+      for (int c = 0; c < nc; ++c) {
+        double w = (*b)(j, c);  // w = tau v^T b_c with v = [1; stored tail]
+        for (int i = j + 1; i < m; ++i) w += qr_(i, j) * (*b)(i, c);
+        w *= tau_[j];
+        (*b)(j, c) -= w;
+        for (int i = j + 1; i < m; ++i) (*b)(i, c) -= w * qr_(i, j);
+      }
     }
   }
 

@@ -43,6 +43,9 @@ namespace cmc {
 /// Options of the trust-region drivers (LevenbergMarquardt, TrustRegionNewton).
 struct TrustRegionOptions {
   int max_iterations = 200;             // accepted and rejected steps together
+  // false: max_iterations counts accepted steps only (as GTSAM's and Ceres' LM count their
+  // iterations; the damping cap still ends a run of rejections).
+  bool count_rejected_steps = true;
   // Wall-clock limit on the whole solve (feasible start included), checked before each step.
   double max_solver_time_in_seconds = 1e9;
   double gradient_tolerance = 1e-10;    // on |Proj_Omega(-B^T grad f)|
@@ -109,7 +112,8 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
     const double norm = G.row(i).norm();
     if (!(mu[i] > 0.0) || !(norm > 0.0)) continue;
     const Vector<N> u = G.row(i).transpose() / norm;
-    P.noalias() += u * u.transpose();
+    for (int c = 0; c < n; ++c)
+      for (int r = 0; r < n; ++r) P(r, c) += u[r] * u[c];
     any = true;
   }
   if (!any) return;
@@ -174,7 +178,8 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
   for (int k = 0;; ++k) {
     if (sub->gradient_norm() <= options.gradient_tolerance)
       return finish(TerminationType::kConvergence);
-    if (k >= options.max_iterations) return finish(TerminationType::kMaxIterations);
+    if ((options.count_rejected_steps ? k : summary->iterations) >= options.max_iterations)
+      return finish(TerminationType::kMaxIterations);
     if (clock.seconds() > options.max_solver_time_in_seconds)
       return finish(TerminationType::kTimeLimit);
     if (lambda > options.max_damping * sub->scale()) {
@@ -371,13 +376,13 @@ class DenseSubproblem {
     return SolveConvexQp(H, d_, G_, b, &theta_, &working_);
   }
   double Predicted() const {
-    return -(d_.dot(theta_) + 0.5 * theta_.dot(A_.lazyProduct(theta_)));
+    return -(d_.dot(theta_) + 0.5 * theta_.dot(internal::Mul(A_, theta_)));
   }
   // The model's largest decrease along theta_cone: |t|^4 / (2 t^T A t), infinite when the
   // model is not convex along it.
   double CauchyDecrease() const {
     const double tt = theta_cone_.squaredNorm();
-    const double tAt = theta_cone_.dot(A_.lazyProduct(theta_cone_));
+    const double tAt = theta_cone_.dot(internal::Mul(A_, theta_cone_));
     return tAt > 0.0 ? tt * tt / (2.0 * tAt) : std::numeric_limits<double>::infinity();
   }
   RetractionResult Retract() {
