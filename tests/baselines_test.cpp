@@ -123,7 +123,7 @@ TEST_CASE("Problem::Relaxed: the relaxed cost is f plus the terms as defined",
   CHECK_FALSE(P.Relaxed(x, {{hc.equalities[0], false, 1.0, 1.0, {0.0, 0.0}}}).IsValid());
 }
 
-TEST_CASE("baselines: penalty, augmented Lagrangian and CM-Opt on the half circles",
+TEST_CASE("baselines: penalty, augmented Lagrangian, SQP and CM-Opt on the half circles",
           "[baselines]") {
   HalfCircles hc(true, -2.0);
   const cmc::Problem& P = hc.problem;
@@ -148,6 +148,32 @@ TEST_CASE("baselines: penalty, augmented Lagrangian and CM-Opt on the half circl
     CheckStatusMatchesViolation(P, s, x);
     CHECK(P.MaxViolation(x) < 1e-7);
     CHECK(hc.Error(x) < 1e-6);
+  }
+  SECTION("SQP: the minimizer, to the O(1 / weight) its penalized step leaves") {
+    // The l1 merit (weight 100 > |lambda|) is exact, so the iterates approach the minimizer;
+    // the step's own fixed point, grad f + w J_c^T c = 0 (w = 1e8), is c = O(|lambda| / w).
+    // The reference's 100 iterations end far from it here: the damping update keeps lambda
+    // near 50 while the steps' ratios stay near 0.6 (the constraints' curvature is not in
+    // the model), so the steps stay short.
+    cmc::sparse::Sqp m;
+    Eigen::VectorXd x = P.initial_point();
+    const cmc::Summary capped = m.Solve(P, &x);
+    CheckStatusMatchesViolation(P, capped, x);
+    CHECK(capped.final_cost < capped.initial_cost);
+    m.options.max_iterations = 3000;
+    m.options.function_tolerance = 0.0;
+    x = P.initial_point();
+    int iterates = 0;
+    const cmc::Summary s = m.Solve(P, &x, [&](const cmc::IterationSummary&,
+                                                const Eigen::VectorXd&) {
+      ++iterates;
+      return true;
+    });
+    CheckStatusMatchesViolation(P, s, x);
+    CHECK(iterates > 1);
+    CHECK(P.MaxViolation(x) < 100.0 / m.constrained_weight);
+    CHECK(hc.Error(x) < 100.0 / m.constrained_weight);
+    CHECK(s.final_cost < s.initial_cost);
   }
   SECTION("CM-Opt: on the circles at every iterate, the inequalities to O(1 / mu)") {
     cmc::sparse::CmOpt m;
@@ -202,6 +228,8 @@ TEST_CASE("baselines: where no constraint binds, every baseline converges to a u
   check(cmc::sparse::PenaltyMethod{}.Solve(P, &x), x, 1e-8);
   x = P.initial_point();
   check(cmc::sparse::CmOpt{}.Solve(P, &x), x, 1e-8);
+  x = P.initial_point();
+  check(cmc::sparse::Sqp{}.Solve(P, &x), x, 1e-8);
   // The reference's multiplier term 0.5 d |g - lambda / d|^2 is also 0.5 d |g|^2 at
   // lambda = 0: it pulls each point toward the axis by d g / (1 + d), with g = t_y <= 2.
   x = P.initial_point();

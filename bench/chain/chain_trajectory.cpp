@@ -12,7 +12,7 @@
 //
 // A solver is one function with the signature of SolveFn, listed in kSolvers: `--solver ipopt`
 // (IPOPT with MUMPS and exact Hessians), `--solver cmc` (cmc's sparse LM), and the paper's
-// baselines on cmc's LM, `penalty`, `augl` and `cmopt` (cmc/sparse/baselines.hpp). Every row
+// baselines on cmc's LM, `penalty`, `augl`, `sqp` and `cmopt` (cmc/sparse/baselines.hpp). Every row
 // has equality_violation and inequality_violation at the final point (problem units; every
 // constraint tolerance is 1).
 #include <chrono>
@@ -208,6 +208,11 @@ bool SolveAugmentedLagrangian(const chain::Chain& c, const Args& a, ResultRow* r
   Configure(a, &m.lm);
   return SolveSparse("augl", m, c, a, row);
 }
+// The SQP keeps the reference's settings whole: it has no inner LM to configure.
+bool SolveSqp(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
+  const cmc::sparse::Sqp m;
+  return SolveSparse("sqp", m, c, a, row);
+}
 bool SolveCmOpt(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
   cmc::sparse::CmOpt m;
   Configure(a, &m.lm);
@@ -218,16 +223,18 @@ const std::pair<const char*, SolveFn> kSolvers[] = {{"ipopt", SolveIpopt},
                                                      {"cmc", SolveCmc},
                                                      {"penalty", SolvePenalty},
                                                      {"augl", SolveAugmentedLagrangian},
+                                                     {"sqp", SolveSqp},
                                                      {"cmopt", SolveCmOpt}};
 
 void Usage() {
   std::fprintf(stderr,
                "usage: chain_trajectory [--links L] [--knots K] "
-               "[--solver ipopt|cmc|penalty|augl|cmopt] "
+               "[--solver ipopt|cmc|penalty|augl|sqp|cmopt] "
                "[--threads T] [--json FILE] [--print-level N] [--max-iter N] "
                "[--max-cpu-time S] [--curvature 0|1] [--scaling 0|1] [--step-qp-iterations N]\n"
                "  --max-iter: cmc's LM only (the baselines keep the reference's round caps)\n"
                "  --curvature, --scaling, --step-qp-iterations: cmc's LM and the baselines' rounds\n"
+               "    (not sqp, whose steps have no constraints)\n"
                "  --curvature: the constraints' curvature in the model (default 1)\n"
                "  --scaling: Jacobi scaling of the variables (default 1)\n"
                "  --step-qp-iterations: the step QP's active-set iterations per step\n"
@@ -289,7 +296,7 @@ int main(int argc, char** argv) {
   }
   if (solve == nullptr) {
     std::fprintf(stderr,
-                 "chain_trajectory: unknown solver '%s' (ipopt, cmc, penalty, augl, cmopt)\n",
+                 "chain_trajectory: unknown solver '%s' (ipopt, cmc, penalty, augl, sqp, cmopt)\n",
                  a.solver.c_str());
     return 1;
   }

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The methods table on the chain benchmark: CMC-Opt (cmc), the paper's baselines built on
-cmc's LM (penalty, augl, cmopt) and IPOPT, one after the other on the same chains.
+cmc's LM (penalty, augl, sqp, cmopt) and IPOPT, one after the other on the same chains.
 
 For each (L, K) it runs chain_trajectory once per solver and prints one Markdown row each: the
 dimension the method searches (variables for the ambient methods, the manifold dimension for
@@ -12,8 +12,8 @@ the cost.
     python3 bench/chain/methods.py --chains 5x10 --max-time 600
     python3 bench/chain/methods.py --solvers cmc,penalty --chains 2x3,5x10
 
-The paper's "vanilla" SQP baseline is not built yet. --max-iter caps cmc's LM (and IPOPT); the
-baselines keep the reference's round and iteration caps. Nothing else should run meanwhile.
+--max-iter caps cmc's LM (and IPOPT); the baselines keep the reference's round and iteration
+caps. Nothing else should run meanwhile.
 """
 import argparse
 import os
@@ -24,7 +24,7 @@ from scaling import fmt, run  # noqa: E402
 
 import tempfile  # noqa: E402
 
-ALL = "cmc,penalty,augl,cmopt,ipopt"
+ALL = "cmc,penalty,augl,sqp,cmopt,ipopt"
 
 
 def main():

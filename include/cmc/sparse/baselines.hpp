@@ -5,6 +5,8 @@
 //  - PenaltyMethod:       LM on f + 0.5 mu |c_e|^2 + 0.5 mu |min(c_i, 0)|^2, mu x4 per round
 //  - AugmentedLagrangian: LM on f plus shifted quadratic terms, with multiplier updates
 //  - CmOpt:               cmc's LM on the equality manifold, the inequalities as hinge costs
+//  - Sqp:                 a trust region on an l1 + l2 merit function, the linearized
+//                         constraints (equalities and violated inequalities) in each step
 //
 //   cmc::sparse::PenaltyMethod penalty;
 //   Eigen::VectorXd x = problem.initial_point();         // problem: finalized cmc::Problem
@@ -73,17 +75,17 @@ inline bool Scale(const Problem& problem, const std::vector<double>& tolerances,
 }
 
 // Runs the rounds: round(k, x, &terms) gives the terms of round k at x (false: stop before
-// it); after each LM solve, next(k, x) updates the method's state. Fills the Summary as the
-// file comment says.
-template <class Terms, class Next, class... Callbacks>
-Summary RunRounds(const char* name, const Problem& problem, const LevenbergMarquardt& lm,
-                  int max_rounds, Eigen::VectorXd* x, Terms&& terms_of, Next&& next,
-                  Callbacks&&... callbacks) {
+// it); solve(relaxed, &y) solves round k's relaxed problem from y = x; after it, next(k, x)
+// updates the method's state. Fills the Summary as the file comment says.
+template <class Terms, class Solve, class Next>
+Summary RunRounds(const char* name, const Problem& problem, const TrustRegionOptions& options,
+                  int max_rounds, Eigen::VectorXd* x, Terms&& terms_of, Solve&& solve,
+                  Next&& next) {
   cmc::internal::Stopwatch clock;
   Summary out;
   out.solver = name;
-  out.feasibility_tolerance = lm.options.tolerances.feasibility;
-  out.gradient_tolerance = lm.options.gradient_tolerance;
+  out.feasibility_tolerance = options.tolerances.feasibility;
+  out.gradient_tolerance = options.gradient_tolerance;
   if (!problem.finalized() || x == nullptr || x->size() != problem.ambient_size() ||
       max_rounds < 1) {
     out.termination = TerminationType::kInvalidInput;
@@ -114,7 +116,7 @@ Summary RunRounds(const char* name, const Problem& problem, const LevenbergMarqu
       return out;
     }
     Eigen::VectorXd y = *x;
-    const Summary round = lm.Solve(relaxed, &y, callbacks...);
+    const Summary round = solve(relaxed, &y);
     out.iterations += round.iterations;
     out.rejected_steps += round.rejected_steps;
     out.cost_evaluations += round.cost_evaluations;
@@ -139,7 +141,11 @@ Summary RunRounds(const char* name, const Problem& problem, const LevenbergMarqu
     if (out.feasible_point && last_converged) {
       out.termination = TerminationType::kConvergence;
     } else {
-      out.termination = TerminationType::kMaxIterations;
+      // A one-round method keeps its solve's reason to stop (a stationary point of the
+      // relaxed problem that is not feasible is no convergence of the method); rounds that
+      // ran out are an iteration cap.
+      if (max_rounds > 1 || out.termination == TerminationType::kConvergence)
+        out.termination = TerminationType::kMaxIterations;
       if (!out.feasible_point) {
         char buf[160];
         std::snprintf(buf, sizeof(buf),
@@ -152,6 +158,14 @@ Summary RunRounds(const char* name, const Problem& problem, const LevenbergMarqu
   }
   out.total_time_s = clock.seconds();
   return out;
+}
+
+// A round's solve by the sparse LM.
+template <class... Callbacks>
+auto SolveWith(const LevenbergMarquardt& lm, Callbacks&... callbacks) {
+  return [&lm, &callbacks...](const Problem& relaxed, Eigen::VectorXd* y) {
+    return lm.Solve(relaxed, y, callbacks...);
+  };
 }
 
 // The reference's LM (GTSAM's) counts accepted steps only.
@@ -195,8 +209,8 @@ class PenaltyMethod {
       mu *= mu_factor;
       return true;
     };
-    return internal::RunRounds("sparse-penalty", problem, lm, max_rounds, x, terms, next,
-                               callbacks...);
+    return internal::RunRounds("sparse-penalty", problem, lm.options, max_rounds, x, terms,
+                               internal::SolveWith(lm, callbacks...), next);
   }
 };
 
@@ -266,8 +280,8 @@ class AugmentedLagrangian {
       done = problem.MaxViolation(y) <= lm.options.tolerances.feasibility;
       return true;
     };
-    return internal::RunRounds("sparse-augmented-lagrangian", problem, lm, max_rounds, x, terms,
-                               next, callbacks...);
+    return internal::RunRounds("sparse-augmented-lagrangian", problem, lm.options, max_rounds, x,
+                               terms, internal::SolveWith(lm, callbacks...), next);
   }
 };
 
@@ -291,7 +305,189 @@ class CmOpt {
       return true;
     };
     auto next = [](int, const Eigen::VectorXd&) { return false; };
-    return internal::RunRounds("sparse-cm-opt", problem, lm, 1, x, terms, next, callbacks...);
+    return internal::RunRounds("sparse-cm-opt", problem, lm.options, 1, x, terms,
+                               internal::SolveWith(lm, callbacks...), next);
+  }
+};
+
+namespace internal {
+
+// The merit function of Sqp: f + l1_e |c_e| + 0.5 l2_e |c_e|^2 + l1_i |c_i-| + 0.5 l2_i |c_i-|^2
+// (c in units of the tolerances, c_i- the inequalities' violations).
+struct MeritWeights {
+  double l1_e, l2_e, l1_i, l2_i;
+  double operator()(double f, double e, double i) const {
+    return f + l1_e * e + 0.5 * l2_e * e * e + l1_i * i + 0.5 * l2_i * i * i;
+  }
+};
+
+// The Subproblem of Sqp for internal::RunTrustRegion: the sparse LM's on the problem with
+// every constraint a least-squares cost (group 0: the costs, 1: the equalities' rows c / tol,
+// 2: the inequalities' hinge rows min(c / tol, 0)), judged by the merit function. Its step
+// minimizes the costs' Gauss-Newton model plus 0.5 w (|c_e + J_e v|^2 + |c_v + J_v v|^2),
+// w = constrained_weight, over the equalities and the inequalities violated at x (a satisfied
+// inequality's hinge row is zero with a zero Jacobian), plus the damping. When that step's
+// merit model does not decrease, the step is that of the merit system instead: the same
+// model with group weights l2 + l1 / |c| (the norm |v| majorized at v = c by
+// (|v|^2 / |c| + |c|) / 2), whose minimizer does decrease the merit model.
+class MeritSubproblem {
+ public:
+  MeritSubproblem(const Problem& relaxed, std::vector<int> groups, const MeritWeights& merit,
+                  double constrained_weight, const TrustRegionOptions& options,
+                  Eigen::VectorXd* x)
+      : inner_(relaxed, options, policy_, 1, x), merit_(merit),
+        qp_weights_{1.0, constrained_weight, constrained_weight} {
+    inner_.SetCostGroups(std::move(groups), qp_weights_);
+  }
+
+  bool Linearize(Summary* summary) {
+    if (merit_system_) inner_.SetGroupWeights(qp_weights_);
+    merit_system_ = false;
+    if (!inner_.Linearize(summary)) return false;
+    e0_ = std::sqrt(inner_.GroupSquaredNorm(1, false));
+    i0_ = std::sqrt(inner_.GroupSquaredNorm(2, false));
+    merit0_ = merit_(0.5 * inner_.GroupSquaredNorm(0, false), e0_, i0_);
+    return true;
+  }
+  double cost() const { return merit0_; }
+  QpInfo SolveStep(double lambda) {
+    if (merit_system_) inner_.SetGroupWeights(qp_weights_);
+    merit_system_ = false;
+    QpInfo info = inner_.SolveStep(lambda);
+    if (!Solved(info)) return info;
+    predicted_ = merit0_ - ModelMerit();
+    if (predicted_ > 0.0) return info;
+    const auto weight = [&](double l1, double l2, double c) {
+      return c > 0.0 ? l2 + l1 / c : qp_weights_[1];
+    };
+    inner_.SetGroupWeights({1.0, weight(merit_.l1_e, merit_.l2_e, e0_),
+                            weight(merit_.l1_i, merit_.l2_i, i0_)});
+    merit_system_ = true;
+    info = inner_.SolveStep(lambda);
+    if (Solved(info)) predicted_ = merit0_ - ModelMerit();
+    return info;
+  }
+  double Predicted() const { return predicted_; }
+  EvalStatus Decrease(double* merit_new, double* actual) {
+    double f_new = 0.0, weighted = 0.0;
+    const EvalStatus s = inner_.Decrease(&f_new, &weighted);  // evaluates the trial point
+    if (s != EvalStatus::kOk) return s;
+    *merit_new = merit_(0.5 * inner_.GroupSquaredNorm(0, true),
+                        std::sqrt(inner_.GroupSquaredNorm(1, true)),
+                        std::sqrt(inner_.GroupSquaredNorm(2, true)));
+    *actual = merit0_ - *merit_new;
+    return EvalStatus::kOk;
+  }
+
+  // The rest is the sparse LM's; the gradient is that of f + 0.5 w (|c_e|^2 + |c_i-|^2).
+  double CauchyDecrease() const { return inner_.CauchyDecrease(); }
+  RetractionResult Retract() { return inner_.Retract(); }
+  void StoreMultipliers(Summary* summary) { inner_.StoreMultipliers(summary); }
+  double gradient_norm() const { return inner_.gradient_norm(); }
+  double cost_gradient_norm() const { return inner_.cost_gradient_norm(); }
+  // The damping is absolute, as the reference's (GTSAM's) is: in units of the 1e8-weighted
+  // model, as the LM's relative damping would be, the first steps are 1e8 times too short.
+  double scale() const { return 1.0; }
+  int num_active() const { return inner_.num_active(); }
+  FrameStatus frame_status() const { return inner_.frame_status(); }
+  const Eigen::VectorXd& point() const { return inner_.point(); }
+  double point_norm() const { return inner_.point_norm(); }
+  double normal_motion() const { return inner_.normal_motion(); }
+  double step_norm() const { return inner_.step_norm(); }
+  void Accept() { inner_.Accept(); }
+  int tangent_size() const { return inner_.tangent_size(); }
+
+ private:
+  static bool Solved(const QpInfo& q) {
+    return q.status == QpStatus::kSolved || q.status == QpStatus::kMaxIterations;
+  }
+  double ModelMerit() const {
+    return merit_(0.5 * inner_.GroupModelSquaredNorm(0),
+                  std::sqrt(inner_.GroupModelSquaredNorm(1)),
+                  std::sqrt(inner_.GroupModelSquaredNorm(2)));
+  }
+
+  const ComponentProjection policy_;  // unused: the relaxed problem has no components
+  SparseSubproblem inner_;
+  MeritWeights merit_;
+  std::vector<double> qp_weights_;
+  bool merit_system_ = false;  // the inner model has the merit system's weights
+  double e0_ = 0.0, i0_ = 0.0, merit0_ = 0.0, predicted_ = 0.0;
+};
+
+}  // namespace internal
+
+/// The reference's "vanilla" SQP: a Levenberg-Marquardt trust region on the merit function
+/// f + 100 |c_e| + 50 |c_e|^2 + 10 |c_i-| + 5 |c_i-|^2 (c over its tolerances, c_i- the
+/// inequalities' violations, |.| the 2-norm). Each step minimizes the costs' Gauss-Newton model
+/// with the linearized equalities and the linearized currently violated inequalities as
+/// quadratic penalties of weight 1e8, plus the damping; when that step's merit model does not
+/// decrease, the merit system's step instead (internal::MeritSubproblem); a step is accepted
+/// when the merit's actual decrease is more than min_ratio times the model's. At most 100
+/// accepted steps; it stops when an accepted step lowers the merit by at most 1e-5 of it
+/// (function_tolerance, GTSAM's default relative error tolerance, which the reference uses).
+/// Its iterates are not feasible in general; its Summary is as the other baselines' (the
+/// violation and the cost of the final point; kConvergence only when the final point is
+/// feasible and the gradient of f + 0.5e8 (|c_e|^2 + |c_i-|^2) passed gradient_tolerance).
+/// The progress table's cost column is the merit.
+class Sqp {
+ public:
+  internal::MeritWeights merit{100.0, 100.0, 10.0, 10.0};
+  double constrained_weight = 1e8;
+  std::vector<double> tolerances;  // per factor id (costs ignored); empty: all 1
+  TrustRegionOptions options = Defaults();
+
+  template <class... Callbacks>
+  Summary Solve(const Problem& problem, Eigen::VectorXd* x, Callbacks&&... callbacks) const {
+    std::vector<char> hinge;
+    auto terms = [&](int, const Eigen::VectorXd&, std::vector<PenaltyTerm>* t) {
+      for (int id = 0; id < problem.num_factors(); ++id) {
+        const FactorKind kind = problem.factor(id).kind;
+        if (kind == FactorKind::kCost) continue;
+        t->push_back({id, kind == FactorKind::kInequality,
+                      internal::FactorTolerance(tolerances, id), 1.0, {}});
+        hinge.push_back(kind == FactorKind::kInequality);
+      }
+      return true;
+    };
+    auto solve = [&](const Problem& relaxed, Eigen::VectorXd* y) {
+      cmc::internal::Stopwatch clock;
+      Summary summary;
+      summary.solver = "sparse-sqp";
+      std::string why;
+      if (!options.IsValid(&why)) {
+        summary.termination = TerminationType::kInvalidInput;
+        summary.message = why;
+        return summary;
+      }
+      // The relaxed problem's costs: the source's costs, then one per term, in order.
+      const int kept = relaxed.num_factors() - static_cast<int>(hinge.size());
+      std::vector<int> groups;
+      for (const CostFactor& c : relaxed.costs())
+        groups.push_back(c.factor < kept ? 0 : (hinge[static_cast<std::size_t>(c.factor - kept)]
+                                                    ? 2 : 1));
+      summary.feasible_point = true;  // the relaxed problem has no constraints
+      internal::MeritSubproblem sub(relaxed, std::move(groups), merit, constrained_weight,
+                                    options, y);
+      Summary out = cmc::internal::RunTrustRegion(options, &sub, &summary, clock, callbacks...);
+      out.tangent_dimension = sub.tangent_size();
+      return out;
+    };
+    auto next = [](int, const Eigen::VectorXd&) { return false; };
+    return internal::RunRounds("sparse-sqp", problem, options, 1, x, terms, solve, next);
+  }
+
+ private:
+  static TrustRegionOptions Defaults() {
+    TrustRegionOptions o;
+    o.max_iterations = 100;
+    o.count_rejected_steps = false;
+    o.function_tolerance = 1e-5;
+    o.constraint_curvature = false;  // the relaxed problem has no constraints
+    o.min_ratio = 1e-3;              // the reference's minimum model fidelity
+    o.initial_damping = 1e-5;        // absolute (MeritSubproblem::scale), GTSAM's default
+    o.max_damping = 1e20;            // the reference's lambda upper bound
+    return o;
   }
 };
 

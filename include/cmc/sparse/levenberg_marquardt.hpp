@@ -241,6 +241,44 @@ class SparseSubproblem {
   }
 
   double cost() const { return f_; }
+
+  // Cost groups, for drivers that weigh kinds of costs apart (the SQP baseline's merit
+  // function): cost k (an index into Problem::costs()) is in group group[k], and the model,
+  // the gradient and cost() are sum_g weight[g] (group g's terms). Without groups (the
+  // default) every cost has weight 1. Set before the first Linearize.
+  void SetCostGroups(std::vector<int> group, std::vector<double> weight) {
+    group_ = std::move(group);
+    group_weight_ = std::move(weight);
+  }
+  // New weights at the current linearization: d, A and cost() are recombined from the groups'
+  // parts (the cone-projected gradient keeps the weights it was linearized with).
+  void SetGroupWeights(const std::vector<double>& weight) {
+    group_weight_ = weight;
+    CombineGroups();
+    WriteValues();
+  }
+  // |r_g|^2 of group g at x, or at the trial point y (after Decrease).
+  double GroupSquaredNorm(int g, bool at_trial) const {
+    const CostEvaluation& e = at_trial ? costs_y_ : costs_;
+    double s = 0.0;
+    for (int k = 0; k < e.num_costs(); ++k)
+      if (group_[At(k)] == g) s += e.Residual(k).squaredNorm();
+    return s;
+  }
+  // |r_g + J_g B theta|^2 of group g for the last step theta (as the model sees it:
+  // |r_g|^2 + 2 d_g.theta + theta^T A_g theta, at least 0).
+  double GroupModelSquaredNorm(int g) const {
+    const std::size_t i = At(g);
+    double q = 0.0;
+    for (std::size_t k = 0; k < pairs_.size(); ++k) {
+      const int p = pairs_[k].first, c = pairs_[k].second;
+      const double t = theta_.segment(offset_[At(p)], size_[At(p)])
+                           .dot(group_pairs_[i][k] * theta_.segment(offset_[At(c)], size_[At(c)]));
+      q += p == c ? t : 2.0 * t;
+    }
+    return std::max(0.0, 2.0 * group_f_[i] + 2.0 * group_d_[i].dot(theta_) + q);
+  }
+
   // Per component, in component order (the active set's order): mu from the cone projection of
   // -B_c^T grad f, nu by least squares (the same in scaled and unscaled variables at a KKT
   // point, since both sides scale alike).
@@ -337,6 +375,15 @@ class SparseSubproblem {
     const Eigen::VectorXd& rx = costs_.residuals;
     const Eigen::VectorXd& ry = costs_y_.residuals;
     *actual = 0.5 * (rx - ry).dot(rx + ry);
+    if (!group_.empty()) {  // the weighted sums, cost by cost
+      *f_new = *actual = 0.0;
+      for (int k = 0; k < costs_y_.num_costs(); ++k) {
+        const double w = group_weight_[At(group_[At(k)])];
+        const auto a = costs_.Residual(k), b = costs_y_.Residual(k);
+        *f_new += 0.5 * w * b.squaredNorm();
+        *actual += 0.5 * w * (a - b).dot(a + b);
+      }
+    }
     if (options_.constraint_curvature) {  // the model for the next step (see SolveStep)
       use_gauss_newton_ = std::abs(*actual - Prediction(A_gauss_newton_)) <=
                           std::abs(*actual - Prediction(A_));
@@ -513,9 +560,21 @@ class SparseSubproblem {
     layout_ready_ = true;
   }
 
-  // d = B^T grad f and A = sum_k (J_k B)^T (J_k B), one dense block product per coupled pair.
+  // d = B^T grad f and A = sum_k (J_k B)^T (J_k B), one dense block product per coupled pair
+  // (with cost groups: each group's d_g and A_g, then their weighted sums).
   void AssembleModel() {
     const int C = problem_.num_components();
+    const bool grouped = !group_.empty();
+    if (grouped) {
+      group_d_.assign(group_weight_.size(), Eigen::VectorXd::Zero(n_));
+      group_f_.assign(group_weight_.size(), 0.0);
+      group_pairs_.resize(group_weight_.size());
+      for (auto& P : group_pairs_) {
+        P.resize(pairs_.size());
+        for (std::size_t k = 0; k < pairs_.size(); ++k)
+          P[k].setZero(size_[At(pairs_[k].first)], size_[At(pairs_[k].second)]);
+      }
+    }
     d_.setZero(n_);
     for (Eigen::MatrixXd& P : pair_values_) P.setZero();
     grad_.setZero(x_->size());
@@ -524,13 +583,18 @@ class SparseSubproblem {
       const CostLayout& L = cost_layout_[At(k)];
       const FactorInfo& info = problem_.factor(problem_.costs()[At(k)].factor);
       const auto r = costs_.Residual(k);
+      const std::size_t g = grouped ? At(group_[At(k)]) : 0;
+      const double w = grouped ? group_weight_[g] : 1.0;
+      std::vector<Eigen::MatrixXd>& pair_values = grouped ? group_pairs_[g] : pair_values_;
+      Eigen::VectorXd& d = grouped ? group_d_[g] : d_;
+      if (grouped) group_f_[g] += 0.5 * r.squaredNorm();
       RB_.setZero(r.size(), L.width);
       for (std::size_t j = 0; j < L.block_of.size(); ++j) {
         const int blk = L.block_of[j];
         const int col = L.columns[At(L.slot[j])];
         const auto J = costs_.JacobianBlock(k, static_cast<int>(j));
         grad_.segment(problem_.variable_offset(info.variables[j]), J.cols()).noalias() +=
-            J.transpose() * r;
+            w * (J.transpose() * r);
         if (blk < C) {
           const Eigen::MatrixXd& B = frames_[At(blk)].inv_scale.size() != 0
                                          ? user_basis_[At(blk)]
@@ -546,14 +610,28 @@ class SparseSubproblem {
       std::size_t pk = 0;
       for (std::size_t i = 0; i < L.blocks.size(); ++i) {
         const auto Ri = RB_.middleCols(L.columns[i], size_[At(L.blocks[i])]);
-        d_.segment(offset_[At(L.blocks[i])], Ri.cols()).noalias() += Ri.transpose() * r;
+        d.segment(offset_[At(L.blocks[i])], Ri.cols()).noalias() += Ri.transpose() * r;
         for (std::size_t j = i; j < L.blocks.size(); ++j, ++pk) {
           const auto Rj = RB_.middleCols(L.columns[j], size_[At(L.blocks[j])]);
-          pair_values_[At(L.pairs[pk])].noalias() += Ri.transpose() * Rj;
+          pair_values[At(L.pairs[pk])].noalias() += Ri.transpose() * Rj;
         }
       }
     }
     grad_norm_ = grad_.norm();
+    if (grouped) CombineGroups();
+  }
+
+  // d, A's pair blocks and f as the weighted sums of the groups' parts.
+  void CombineGroups() {
+    d_.setZero(n_);
+    f_ = 0.0;
+    for (Eigen::MatrixXd& P : pair_values_) P.setZero();
+    for (std::size_t g = 0; g < group_weight_.size(); ++g) {
+      const double w = group_weight_[g];
+      d_ += w * group_d_[g];
+      f_ += w * group_f_[g];
+      for (std::size_t k = 0; k < pairs_.size(); ++k) pair_values_[k] += w * group_pairs_[g][k];
+    }
   }
 
   // A's values in its column order (the pattern of SetUpLayout), from the pair blocks.
@@ -656,6 +734,10 @@ class SparseSubproblem {
   std::vector<int> diag_;
   Eigen::MatrixXd RB_;
 
+  std::vector<int> group_;              // per cost (empty: no groups)
+  std::vector<double> group_weight_, group_f_;  // per group: weight, 0.5 |r_g|^2
+  std::vector<Eigen::VectorXd> group_d_;       // per group: B^T J_g^T r_g
+  std::vector<std::vector<Eigen::MatrixXd>> group_pairs_;  // per group: A_g's pair blocks
   CostEvaluation costs_, costs_y_;
   Eigen::SparseMatrix<double> A_, H_, A_fallback_;
   bool fallback_ready_ = false, has_fallback_ = false;
