@@ -13,6 +13,7 @@
 #include <catch2/catch.hpp>
 
 #include "../bench/quadruped/factors.hpp"
+#include "../bench/quadruped/jump_problem.hpp"
 
 namespace q = quadruped;
 using Vec6 = Eigen::Matrix<double, 6, 1>;
@@ -304,5 +305,40 @@ TEST_CASE("Quadruped factors: AD Jacobians against central differences, on and o
       INFO("off SO(3) by " << off << (at_zero ? ", at the identity" : ""));
       CHECK(JacobianError(P, P.initial_point()) < 1e-6);
     }
+  }
+}
+
+TEST_CASE("Quadruped jump: the reference's counts", "[quadruped]") {
+  // quadruped-spec.md section 1-3: 468 / 444 / 426 variables per 4-contact / rear-only /
+  // flight knot, 32,194 in all (37,732 with 12-number poses), 29,934 equality rows (35,472),
+  // 2,414 inequality rows, manifold dimension 2,260, 75 components.
+  const q::Robot r = Load();
+  q::Jump jump;
+  std::string why;
+  INFO(why);
+  REQUIRE(q::BuildJump(r, q::JumpOptions{}, &jump, &why));
+  const q::JumpCounts n = q::MeasuredCounts(jump);
+  CHECK(n.variables == 32194);
+  CHECK(n.ambient == 37732);
+  CHECK(n.equality_rows == 29934);
+  CHECK(n.cmc_equality_rows == 35472);
+  CHECK(n.inequality_rows == 2414);
+  CHECK(n.components == 75);
+  CHECK(n.manifold_dimension == 2260);
+  REQUIRE(n.knot_variables.size() == 71);
+  for (int k = 0; k < 71; ++k) {
+    const std::size_t s = static_cast<std::size_t>(k);
+    const long vars = k <= 20 || k >= 50 ? 468 : k <= 30 ? 444 : 426;
+    const long rows = k == 0 ? 456 : k == 20 ? 450 : k == 30 ? 414 : k < 20 || k >= 50 ? 444
+                      : k < 30 ? 408 : 378;
+    const long ineq = k == 20 || k == 30 ? 32 : 34;
+    INFO("knot " << k);
+    CHECK(n.knot_variables[s] == vars);
+    CHECK(n.knot_equality_rows[s] == rows);
+    CHECK(n.knot_inequality_rows[s] == ineq);
+    // Per-knot manifold dimension: 12 at knot 0, 24 / 18 / 36 / 30 / 48 elsewhere.
+    const long dim = k == 0 ? 12 : k == 20 ? 18 : k == 30 ? 30 : k < 20 || k >= 50 ? 24
+                     : k < 30 ? 36 : 48;
+    CHECK(vars - rows == dim);
   }
 }

@@ -1,0 +1,328 @@
+// bench/quadruped/jump_problem.hpp: the Vision 60 forward jump over a hurdle as a
+// cmc::Problem, built as the paper's reference builds it (quadruped-spec.md sections 1-3):
+// 71 knots in four phases (ground, rear feet only, flight, landing), per knot every link's
+// pose, twist and acceleration, every joint's angle, velocity, acceleration, torque and its
+// wrenches on both links, per contact foot its wrench and world force, the contact redundancy
+// at four-contact knots, and one time step per phase.
+//
+//   quadruped::Jump jump;
+//   std::string why;
+//   if (!quadruped::BuildJump(robot, quadruped::JumpOptions{}, &jump, &why)) fail(why);
+//   quadruped::JumpCounts n = quadruped::MeasuredCounts(jump);   // 32,194 variables, ...
+//
+// Poses are cmc's 12 numbers with 6 orthonormality rows each (docs/problem.md, "Poses"): the
+// ambient size is the reference's 32,194 plus 6 per pose (37,732), the equality rows its
+// 29,934 plus 6 per pose (35,472), and the manifold dimension is the same, 2,260.
+// This file builds the variables, the equalities and the inequalities; the costs and the
+// initial guess come next (bench/quadruped/README.md).
+#pragma once
+
+#include <array>
+#include <cmath>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include <cmc/problem.hpp>
+
+#include "factors.hpp"
+#include "robot.hpp"
+
+namespace quadruped {
+
+/// The hurdle: h(x) = 0.1 (cos(2 pi (x - 0.75) / 0.3) + 1) for |x - 0.75| <= 0.15, else 0
+/// (continuously differentiable, 0.2 m high at x = 0.75).
+struct Hurdle {
+  double center = 0.75, width = 0.3, height = 0.2;
+  template <class T>
+  T operator()(const T& x) const {
+    using std::cos;
+    const T u = x - center;
+    if (u > 0.5 * width || u < -0.5 * width) return T(0.0);
+    return 0.5 * height * (cos(2.0 * M_PI * u / width) + 1.0);
+  }
+};
+
+/// Clearance g = z(P) - h(x(P)) >= 0 of a point P = R p + t of a link.
+struct Clearance {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<12>;
+  Eigen::Vector3d point_in_com;
+  Hurdle hurdle;
+  template <class T>
+  bool operator()(const cmc::Vector<12, T>& pose, cmc::Vector<1, T>& g) const {
+    const Pose<T> p = Unpack<T>(pose);
+    const Vec3<T> P = p.R * point_in_com.template cast<T>() + p.t;
+    g[0] = P.z() - hurdle(P.x());
+    return true;
+  }
+};
+
+/// Friction cone mu^2 lambda_z |lambda_z| - lambda_x^2 - lambda_y^2 >= 0 on a world force.
+struct FrictionCone {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<3>;
+  double mu = 1.0;
+  template <class T>
+  bool operator()(const cmc::Vector<3, T>& l, cmc::Vector<1, T>& g) const {
+    using std::abs;
+    g[0] = mu * mu * l.z() * abs(l.z()) - l.x() * l.x() - l.y() * l.y();
+    return true;
+  }
+};
+
+/// Twist (or any 6-vector) at zero: knot 0's torso twist.
+struct ZeroVector6 {
+  static constexpr int kOutputSize = 6;
+  using Blocks = cmc::BlockSizes<6>;
+  template <class T>
+  bool operator()(const cmc::Vector<6, T>& v, cmc::Vector<6, T>& r) const {
+    r = v;
+    return true;
+  }
+};
+
+struct JumpOptions {
+  std::array<int, 4> steps{{20, 10, 20, 20}};      // steps per phase
+  std::array<double, 4> dt{{0.01, 0.02, 0.02, 0.02}};  // initial time steps
+  std::array<double, 4> dt_min{{0.01, 0.001, 0.01, 0.01}};
+  double jump_length = 1.5;  // landing footholds: the nominal ones + (jump_length, 0, 0)
+  double friction = 1.0;
+  Hurdle hurdle;
+};
+
+/// One knot's variables (contact blocks only for the feet in its contact set).
+struct Knot {
+  int phase = 0;                    // of the step that starts here (the last knot: 3)
+  std::vector<int> contacts;        // legs in contact (union at boundary knots)
+  std::vector<int> leaving;         // legs whose contact ends here (zero wrench rows)
+  std::array<Eigen::Vector3d, 4> footholds{};
+  std::array<cmc::Variable<12>, 13> T;
+  std::array<cmc::Variable<6>, 13> V, A;
+  std::array<cmc::Variable<1>, 12> q, qd, qdd, tau;
+  std::array<cmc::Variable<6>, 12> F_parent, F_child;  // the joint's wrench on each link
+  std::array<cmc::Variable<6>, 4> F_contact;           // per leg in contact
+  std::array<cmc::Variable<3>, 4> lambda;              // world contact force, per leg
+  cmc::Variable<6> redundancy;                         // four-contact knots only
+  bool in_contact(int leg) const {
+    for (int c : contacts)
+      if (c == leg) return true;
+    return false;
+  }
+  bool is_leaving(int leg) const {
+    for (int c : leaving)
+      if (c == leg) return true;
+    return false;
+  }
+};
+
+struct Jump {
+  cmc::Problem problem;
+  std::vector<Knot> knots;
+  std::array<cmc::Variable<1>, 4> dt;
+  std::array<int, 4> first_step{};  // the first step of each phase
+};
+
+struct JumpCounts {
+  long variables = 0;         // the reference's (6 per pose)
+  long ambient = 0;           // cmc's (12 per pose)
+  long equality_rows = 0;     // the reference's (no orthonormality rows)
+  long cmc_equality_rows = 0; // with them
+  long inequality_rows = 0, components = 0, manifold_dimension = 0;
+  // Per knot (its component): the reference's variables and equality rows.
+  std::vector<long> knot_variables, knot_equality_rows, knot_inequality_rows;
+};
+
+namespace internal {
+
+inline void Phases(const JumpOptions& o, Jump* jump) {
+  int k = 0;
+  for (int p = 0; p < 4; ++p) {
+    jump->first_step[static_cast<std::size_t>(p)] = k;
+    k += o.steps[static_cast<std::size_t>(p)];
+  }
+}
+
+}  // namespace internal
+
+/// Builds the jump's variables, equalities and inequalities (see the file comment). The
+/// initial values are the nominal stance at every knot (the initial guess replaces them).
+inline bool BuildJump(const Robot& robot, const JumpOptions& o, Jump* jump, std::string* why) {
+  internal::Phases(o, jump);
+  const int num_steps = o.steps[0] + o.steps[1] + o.steps[2] + o.steps[3];
+  const int K = num_steps + 1;
+  const int b1 = jump->first_step[1], b2 = jump->first_step[2], b3 = jump->first_step[3];
+  cmc::Problem& P = jump->problem;
+  jump->knots.assign(static_cast<std::size_t>(K), Knot{});
+
+  // Rest poses of the nominal stance, for the initial values.
+  std::vector<Pose<double>> rest(13);
+  rest[0] = {Eigen::Matrix3d::Identity(), Eigen::Vector3d(0.0, 0.0, robot.nominal_height)};
+  for (const Joint& j : robot.joints)
+    rest[static_cast<std::size_t>(j.child)] =
+        Compose(rest[static_cast<std::size_t>(j.parent)], Pose<double>{j.M.linear(),
+                                                                       j.M.translation()});
+  const cmc::Vector<6> zero6 = cmc::Vector<6>::Zero();
+  const cmc::Vector<1> zero1 = cmc::Vector<1>::Zero();
+
+  for (int k = 0; k < K; ++k) {
+    Knot& kn = jump->knots[static_cast<std::size_t>(k)];
+    kn.phase = k < b1 ? 0 : k < b2 ? 1 : k < b3 ? 2 : 3;
+    // Contact sets (quadruped-spec.md section 1): the boundary knots take the union of the
+    // two phases' sets, and the legs whose contact ends there get zero-wrench rows.
+    if (k < b1 || k >= b3) kn.contacts = {0, 1, 2, 3};
+    else if (k == b1) kn.contacts = {0, 1, 2, 3}, kn.leaving = {0, 1};
+    else if (k < b2) kn.contacts = {2, 3};
+    else if (k == b2) kn.contacts = {2, 3}, kn.leaving = {2, 3};
+    for (int leg = 0; leg < 4; ++leg) {
+      kn.footholds[static_cast<std::size_t>(leg)] = robot.footholds[static_cast<std::size_t>(leg)];
+      if (k >= b3) kn.footholds[static_cast<std::size_t>(leg)].x() += o.jump_length;
+    }
+
+    for (int i = 0; i < 13; ++i) {
+      const std::size_t s = static_cast<std::size_t>(i);
+      kn.T[s] = P.AddVariable<12>(cmc::PackPose(rest[s].R, rest[s].t));
+      kn.V[s] = P.AddVariable<6>(zero6);
+      kn.A[s] = P.AddVariable<6>(zero6);
+    }
+    for (int j = 0; j < 12; ++j) {
+      const std::size_t s = static_cast<std::size_t>(j);
+      kn.q[s] = P.AddVariable<1>(zero1);
+      kn.qd[s] = P.AddVariable<1>(zero1);
+      kn.qdd[s] = P.AddVariable<1>(zero1);
+      kn.tau[s] = P.AddVariable<1>(zero1);
+      kn.F_parent[s] = P.AddVariable<6>(zero6);
+      kn.F_child[s] = P.AddVariable<6>(zero6);
+    }
+    for (int leg : kn.contacts) {
+      kn.F_contact[static_cast<std::size_t>(leg)] = P.AddVariable<6>(zero6);
+      kn.lambda[static_cast<std::size_t>(leg)] = P.AddVariable<3>(cmc::Vector<3>::Zero());
+    }
+    if (kn.contacts.size() == 4) kn.redundancy = P.AddVariable<6>(zero6);
+
+    // Equalities.
+    for (int i = 0; i < 13; ++i)
+      P.AddEquality(cmc::RotationOrthonormality<>{}, kn.T[static_cast<std::size_t>(i)]);
+    for (int j = 0; j < 12; ++j) {
+      const std::size_t s = static_cast<std::size_t>(j);
+      const Joint& jt = robot.joints[s];
+      const std::size_t pa = static_cast<std::size_t>(jt.parent);
+      const std::size_t ch = static_cast<std::size_t>(jt.child);
+      P.AddEquality(PoseKinematics{jt}, kn.T[pa], kn.T[ch], kn.q[s]);
+      P.AddEquality(TwistKinematics{jt}, kn.V[pa], kn.V[ch], kn.q[s], kn.qd[s]);
+      P.AddEquality(AccelKinematics{jt}, kn.A[pa], kn.A[ch], kn.V[ch], kn.q[s], kn.qd[s],
+                    kn.qdd[s]);
+      P.AddEquality(WrenchEquivalence{jt}, kn.F_parent[s], kn.F_child[s], kn.q[s]);
+      P.AddEquality(JointTorque{jt}, kn.F_child[s], kn.tau[s]);
+    }
+    // Newton-Euler per link: the body has its four hips' wrenches, a hip and an upper leg
+    // their joint's and the next joint's, a lower leg its joint's and its contact's.
+    P.AddEquality(NewtonEuler<4>{robot.links[0]}, kn.T[0], kn.V[0], kn.A[0], kn.F_parent[0],
+                  kn.F_parent[1], kn.F_parent[2], kn.F_parent[3]);
+    for (int leg = 0; leg < 4; ++leg) {
+      const std::size_t hip = static_cast<std::size_t>(robot.hip_joint(leg));
+      const std::size_t up = static_cast<std::size_t>(robot.upper_joint(leg));
+      const std::size_t lo = static_cast<std::size_t>(robot.lower_joint(leg));
+      for (std::size_t j : {hip, up}) {
+        const std::size_t link = j + 1;
+        P.AddEquality(NewtonEuler<2>{robot.links[link]}, kn.T[link], kn.V[link], kn.A[link],
+                      kn.F_child[j], kn.F_parent[j + 4]);
+      }
+      const std::size_t link = lo + 1;
+      const std::size_t l = static_cast<std::size_t>(leg);
+      if (kn.in_contact(leg)) {
+        P.AddEquality(NewtonEuler<2>{robot.links[link]}, kn.T[link], kn.V[link], kn.A[link],
+                      kn.F_child[lo], kn.F_contact[l]);
+        P.AddEquality(ContactPoint{robot.contact_in_com, kn.footholds[l]}, kn.T[link]);
+        P.AddEquality(ContactVelocity{robot.contact_in_com}, kn.V[link]);
+        P.AddEquality(ContactAccel{robot.contact_in_com}, kn.A[link]);
+        P.AddEquality(WorldContactForce{}, kn.T[link], kn.F_contact[l], kn.lambda[l]);
+        if (kn.is_leaving(leg)) {
+          P.AddEquality(ZeroVector6{}, kn.F_contact[l]);
+        } else {
+          P.AddEquality(ContactZeroMoment{robot.contact_in_com}, kn.F_contact[l]);
+        }
+      } else {
+        P.AddEquality(NewtonEuler<1>{robot.links[link]}, kn.T[link], kn.V[link], kn.A[link],
+                      kn.F_child[lo]);
+      }
+    }
+    if (kn.contacts.size() == 4)
+      P.AddEquality(ContactRedundancy{}, kn.lambda[0], kn.lambda[1], kn.lambda[2], kn.lambda[3],
+                    kn.redundancy);
+    if (k == 0) {
+      P.AddEquality(PosePrior{rest[0]}, kn.T[0]);
+      P.AddEquality(ZeroVector6{}, kn.V[0]);
+    }
+
+    // Inequalities: joint limits, clearance of the points that are not feet in contact, the
+    // friction cones of the feet that stay.
+    for (int j = 0; j < 12; ++j) {
+      const int leg = j % 4;
+      const bool left = leg == 0 || leg == 2;
+      double lo, hi;
+      if (j < 4) {
+        lo = left ? -0.1 : -M_PI / 2.0;
+        hi = left ? M_PI / 2.0 : 0.1;
+      } else if (j < 8) {
+        lo = -1.0, hi = 4.0;
+      } else {
+        lo = -0.76, hi = M_PI;
+      }
+      P.AddBounds(kn.q[static_cast<std::size_t>(j)], cmc::Vector<1>(lo), cmc::Vector<1>(hi));
+    }
+    const Eigen::Vector3d body_front(0.44, 0.0, -0.095), body_back(-0.44, 0.0, -0.095);
+    P.AddInequality(Clearance{body_front, o.hurdle}, kn.T[0]);
+    P.AddInequality(Clearance{body_back, o.hurdle}, kn.T[0]);
+    for (int leg = 0; leg < 4; ++leg) {
+      const std::size_t upper = static_cast<std::size_t>(robot.upper_joint(leg) + 1);
+      const std::size_t lower = static_cast<std::size_t>(robot.lower_link(leg));
+      P.AddInequality(Clearance{Eigen::Vector3d(-0.125, 0.0, 0.0), o.hurdle}, kn.T[upper]);
+      if (!kn.in_contact(leg))
+        P.AddInequality(Clearance{robot.contact_in_com, o.hurdle}, kn.T[lower]);
+      else if (!kn.is_leaving(leg))
+        P.AddInequality(FrictionCone{o.friction}, kn.lambda[static_cast<std::size_t>(leg)]);
+    }
+  }
+  for (int p = 0; p < 4; ++p) {
+    const std::size_t s = static_cast<std::size_t>(p);
+    jump->dt[s] = P.AddVariable<1>(cmc::Vector<1>(o.dt[s]));
+    P.AddBounds(jump->dt[s], cmc::Vector<1>(o.dt_min[s]),
+                cmc::Vector<1>(std::numeric_limits<double>::infinity()));
+  }
+  if (!P.IsValid(why)) return false;
+  if (!P.Finalize()) {
+    if (why != nullptr) *why = "Finalize failed";
+    return false;
+  }
+  return true;
+}
+
+/// The counts of a built jump (cmc's and the reference's, see JumpCounts).
+inline JumpCounts MeasuredCounts(const Jump& jump) {
+  const cmc::Problem& P = jump.problem;
+  JumpCounts n;
+  n.ambient = P.ambient_size();
+  long poses = 0;
+  for (int v = 0; v < P.num_variables(); ++v)
+    if (P.variable_size(v) == cmc::kPoseSize) ++poses;
+  n.variables = n.ambient - 6 * poses;
+  for (int c = 0; c < P.num_components(); ++c) {
+    n.cmc_equality_rows += P.component(c).num_equalities;
+    n.inequality_rows += P.component(c).num_inequalities;
+  }
+  n.equality_rows = n.cmc_equality_rows - 6 * poses;
+  n.components = P.num_components();
+  n.manifold_dimension = n.ambient - n.cmc_equality_rows;
+  for (const Knot& kn : jump.knots) {
+    const cmc::Component& c = P.component(P.component_of(kn.T[0].id()));
+    n.knot_variables.push_back(c.ambient_size - 6 * 13);
+    n.knot_equality_rows.push_back(c.num_equalities - 6 * 13);
+    n.knot_inequality_rows.push_back(c.num_inequalities);
+  }
+  return n;
+}
+
+}  // namespace quadruped
