@@ -23,8 +23,9 @@ namespace {
 q::Robot Load() {
   q::Robot robot;
   std::string why;
+  const bool loaded = q::LoadVision60(CMC_VISION60_URDF, &robot, &why);
   INFO(why);
-  REQUIRE(q::LoadVision60(CMC_VISION60_URDF, &robot, &why));
+  REQUIRE(loaded);
   return robot;
 }
 
@@ -300,8 +301,9 @@ TEST_CASE("Quadruped factors: AD Jacobians against central differences, on and o
       P.AddCost(q::PosePrior{at_zero ? TP : TC}, 1.0, tp);
       P.AddCost(q::ContactRedundancy{}, 1.0, l0, l1, l2, l3, red);
       std::string why;
+      const bool valid = P.IsValid(&why);
       INFO(why);
-      REQUIRE(P.IsValid(&why));
+      REQUIRE(valid);
       INFO("off SO(3) by " << off << (at_zero ? ", at the identity" : ""));
       CHECK(JacobianError(P, P.initial_point()) < 1e-6);
     }
@@ -315,8 +317,9 @@ TEST_CASE("Quadruped jump: the reference's counts", "[quadruped]") {
   const q::Robot r = Load();
   q::Jump jump;
   std::string why;
+  const bool built = q::BuildJump(r, q::JumpOptions{}, &jump, &why);
   INFO(why);
-  REQUIRE(q::BuildJump(r, q::JumpOptions{}, &jump, &why));
+  REQUIRE(built);
   const q::JumpCounts n = q::MeasuredCounts(jump);
   CHECK(n.variables == 32194);
   CHECK(n.ambient == 37732);
@@ -325,6 +328,7 @@ TEST_CASE("Quadruped jump: the reference's counts", "[quadruped]") {
   CHECK(n.inequality_rows == 2414);
   CHECK(n.components == 75);
   CHECK(n.manifold_dimension == 2260);
+  CHECK(jump.problem.num_cost_rows() == 5334);
   REQUIRE(n.knot_variables.size() == 71);
   for (int k = 0; k < 71; ++k) {
     const std::size_t s = static_cast<std::size_t>(k);
@@ -340,5 +344,54 @@ TEST_CASE("Quadruped jump: the reference's counts", "[quadruped]") {
     const long dim = k == 0 ? 12 : k == 20 ? 18 : k == 30 ? 30 : k < 20 || k >= 50 ? 24
                      : k < 30 ? 36 : 48;
     CHECK(vars - rows == dim);
+  }
+}
+
+TEST_CASE("Quadruped jump: cost and inequality Jacobians against central differences",
+          "[quadruped]") {
+  // Points chosen on each branch: the force jerk above and below its ramp, the clearance
+  // points over the hurdle's slope and inside its barrier's quadratic and linear parts.
+  const q::Robot r = Load();
+  std::mt19937 rng(19);
+  std::normal_distribution<double> n(0.0, 1.0);
+  for (double depth : {0.001, 0.05}) {
+    cmc::Problem P;
+    const q::Pose<double> T0 = q::Exp<double>(RandomTwist(rng, 0.3));
+    q::Pose<double> A = T0, B = q::Compose(T0, q::Exp<double>(RandomTwist(rng, 0.1)));
+    // Put the interpolated contact point at x = 0.7, z = h(0.7) - depth.
+    const q::Hurdle hurdle;
+    const Eigen::Vector3d p = r.contact_in_com;
+    const Eigen::Vector3d mid = 0.5 * (A.R * p + A.t + B.R * p + B.t);
+    const Eigen::Vector3d shift = Eigen::Vector3d(0.7, 0.0, hurdle(0.7) - depth) - mid;
+    A.t += shift;
+    B.t += shift;
+    auto vec = [&](int size, double scale) {
+      Eigen::VectorXd v(size);
+      for (int i = 0; i < size; ++i) v[i] = scale * n(rng);
+      return v;
+    };
+    const auto ta = P.AddVariable<12>(Pack(A)), tb = P.AddVariable<12>(Pack(B));
+    const auto va = P.AddVariable<6>(vec(6, 1.0)), vb = P.AddVariable<6>(vec(6, 1.0));
+    const auto dt = P.AddVariable<1>(cmc::Vector<1>(depth < 0.01 ? 0.01 : 0.05));
+    const auto t0 = P.AddVariable<1>(vec(1, 1.0)), t1 = P.AddVariable<1>(vec(1, 1.0));
+    const auto l0 = P.AddVariable<3>(vec(3, 10.0)), l1 = P.AddVariable<3>(vec(3, 10.0));
+    const auto l2 = P.AddVariable<3>(cmc::Vector<3>(1.0, 2.0, 30.0));
+    P.AddCost(q::PoseCollocation{}, 1.0, ta, tb, va, vb, dt);
+    const auto aa = P.AddVariable<6>(vec(6, 1.0)), ab = P.AddVariable<6>(vec(6, 1.0));
+    P.AddCost(q::Trapezoid<6>{}, 1.0, va, vb, aa, ab, dt);
+    P.AddCost(q::TorqueJerk{}, 1.0, t0, t1, dt);
+    P.AddCost(q::ForceJerk{}, 1.0, l0, l1, dt);
+    P.AddCost(q::ForceJerk{}, 1.0, l0, l2, dt);
+    P.AddCost(q::Symmetry{true}, 1.0, t0, t1);
+    P.AddCost(q::InterKnotClearance{p, 0.5, 5e-3, hurdle}, 1.0, ta, tb);
+    P.AddCost(q::Clearance{p, hurdle}, 1.0, ta);
+    P.AddCost(q::FrictionCone{}, 1.0, l2);
+    P.AddCost(q::FrictionCone{}, 1.0, l0);
+    std::string why;
+    const bool valid = P.IsValid(&why);
+    INFO(why);
+    REQUIRE(valid);
+    INFO("depth " << depth);
+    CHECK(JacobianError(P, P.initial_point()) < 1e-6);
   }
 }

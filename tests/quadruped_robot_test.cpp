@@ -14,8 +14,9 @@ namespace {
 quadruped::Robot Load() {
   quadruped::Robot robot;
   std::string why;
+  const bool loaded = quadruped::LoadVision60(CMC_VISION60_URDF, &robot, &why);
   INFO(why);
-  REQUIRE(quadruped::LoadVision60(CMC_VISION60_URDF, &robot, &why));
+  REQUIRE(loaded);
   return robot;
 }
 

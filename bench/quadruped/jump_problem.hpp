@@ -13,10 +13,11 @@
 // Poses are cmc's 12 numbers with 6 orthonormality rows each (docs/problem.md, "Poses"): the
 // ambient size is the reference's 32,194 plus 6 per pose (37,732), the equality rows its
 // 29,934 plus 6 per pose (35,472), and the manifold dimension is the same, 2,260.
-// This file builds the variables, the equalities and the inequalities; the costs and the
-// initial guess come next (bench/quadruped/README.md).
+// This file builds the variables, the equalities, the inequalities and the costs; the initial
+// guess comes next (bench/quadruped/README.md).
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
@@ -84,6 +85,121 @@ struct ZeroVector6 {
   }
 };
 
+/// Torso pose collocation: Log(T_{k+1}^-1 T_k Exp(dt (V_k + V_{k+1}) / 2)).
+struct PoseCollocation {
+  static constexpr int kOutputSize = 6;
+  using Blocks = cmc::BlockSizes<12, 12, 6, 6, 1>;
+  template <class T>
+  bool operator()(const cmc::Vector<12, T>& T0, const cmc::Vector<12, T>& T1,
+                  const cmc::Vector<6, T>& V0, const cmc::Vector<6, T>& V1,
+                  const cmc::Vector<1, T>& dt, cmc::Vector<6, T>& r) const {
+    const Vec6<T> xi = 0.5 * dt[0] * (V0 + V1);
+    r = Log(Between(Unpack<T>(T1), Compose(Unpack<T>(T0), Exp<T>(xi))));
+    return true;
+  }
+};
+
+/// Trapezoidal collocation of an N-vector x with derivative y: x_k + dt (y_k + y_{k+1}) / 2 -
+/// x_{k+1}.
+template <int N>
+struct Trapezoid {
+  static constexpr int kOutputSize = N;
+  using Blocks = cmc::BlockSizes<N, N, N, N, 1>;
+  template <class T>
+  bool operator()(const cmc::Vector<N, T>& x0, const cmc::Vector<N, T>& x1,
+                  const cmc::Vector<N, T>& y0, const cmc::Vector<N, T>& y1,
+                  const cmc::Vector<1, T>& dt, cmc::Vector<N, T>& r) const {
+    r = x0 + 0.5 * dt[0] * (y0 + y1) - x1;
+    return true;
+  }
+};
+
+/// The value itself (actuation, final joint angles and velocities, final torso twist).
+template <int N>
+struct Value {
+  static constexpr int kOutputSize = N;
+  using Blocks = cmc::BlockSizes<N>;
+  template <class T>
+  bool operator()(const cmc::Vector<N, T>& x, cmc::Vector<N, T>& r) const {
+    r = x;
+    return true;
+  }
+};
+
+/// The reference's time-step scaling of a jerk, max(0.02 / dt, 1).
+template <class T>
+T JerkScale(const T& dt) {
+  return dt < 0.02 ? T(0.02 / dt) : T(1.0);
+}
+
+/// Torque jerk (tau_{k+1} - tau_k) max(0.02 / dt, 1).
+struct TorqueJerk {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<1, 1, 1>;
+  template <class T>
+  bool operator()(const cmc::Vector<1, T>& t0, const cmc::Vector<1, T>& t1,
+                  const cmc::Vector<1, T>& dt, cmc::Vector<1, T>& r) const {
+    r[0] = (t1[0] - t0[0]) * JerkScale(dt[0]);
+    return true;
+  }
+};
+
+/// Contact-force jerk ramp(max(0.02 / dt, 1) |lambda_{k+1} - lambda_k| - threshold); the norm
+/// is taken only where the ramp is positive, so AD never sees sqrt at zero.
+struct ForceJerk {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<3, 3, 1>;
+  double threshold = 30.0;
+  template <class T>
+  bool operator()(const cmc::Vector<3, T>& l0, const cmc::Vector<3, T>& l1,
+                  const cmc::Vector<1, T>& dt, cmc::Vector<1, T>& r) const {
+    using std::sqrt;
+    const T scale = JerkScale(dt[0]);
+    const T s2 = (l1 - l0).squaredNorm() * scale * scale;
+    r[0] = s2 > threshold * threshold ? T(sqrt(s2) - threshold) : T(0.0);
+    return true;
+  }
+};
+
+/// Left-right symmetry of a joint pair: q_L + q_R (hips, whose axes mirror) or q_R - q_L.
+struct Symmetry {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<1, 1>;
+  bool sum = false;
+  template <class T>
+  bool operator()(const cmc::Vector<1, T>& left, const cmc::Vector<1, T>& right,
+                  cmc::Vector<1, T>& r) const {
+    r[0] = sum ? T(left[0] + right[0]) : T(right[0] - left[0]);
+    return true;
+  }
+};
+
+/// Inter-knot clearance: phi(g) at P_r = r P_{k+1} + (1 - r) P_k, g = z - h(x), with the
+/// reference's smooth barrier phi(g) = 0 (g >= 0), e^2 / (2 b) (e = -g < b), e - b / 2.
+struct InterKnotClearance {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<12, 12>;
+  Eigen::Vector3d point_in_com;
+  double ratio = 0.5, barrier = 5e-3;
+  Hurdle hurdle;
+  template <class T>
+  bool operator()(const cmc::Vector<12, T>& T0, const cmc::Vector<12, T>& T1,
+                  cmc::Vector<1, T>& r) const {
+    const Pose<T> a = Unpack<T>(T0), b = Unpack<T>(T1);
+    const Vec3<T> p = point_in_com.template cast<T>();
+    const Vec3<T> P = ratio * (b.R * p + b.t) + (1.0 - ratio) * (a.R * p + a.t);
+    const T e = hurdle(P.x()) - P.z();
+    if (e <= 0.0) {
+      r[0] = T(0.0);
+    } else if (e < barrier) {
+      r[0] = e * e / (2.0 * barrier);
+    } else {
+      r[0] = e - 0.5 * barrier;
+    }
+    return true;
+  }
+};
+
 struct JumpOptions {
   std::array<int, 4> steps{{20, 10, 20, 20}};      // steps per phase
   std::array<double, 4> dt{{0.01, 0.02, 0.02, 0.02}};  // initial time steps
@@ -147,7 +263,81 @@ inline void Phases(const JumpOptions& o, Jump* jump) {
 
 }  // namespace internal
 
-/// Builds the jump's variables, equalities and inequalities (see the file comment). The
+/// The contact set of the phase robot of phase p (the set its steps' costs use).
+inline std::vector<int> PhaseContacts(int p) {
+  if (p == 1) return {2, 3};
+  if (p == 2) return {};
+  return {0, 1, 2, 3};
+}
+
+/// The costs of quadruped-spec.md section 3.2, each 0.5 |r / sigma|^2.
+inline void AddJumpCosts(const Robot& robot, const JumpOptions& o, const Pose<double>& start,
+                         Jump* jump) {
+  cmc::Problem& P = jump->problem;
+  const int K = static_cast<int>(jump->knots.size());
+  auto knot = [&](int k) -> const Knot& { return jump->knots[static_cast<std::size_t>(k)]; };
+  for (int k = 0; k + 1 < K; ++k) {
+    const Knot& a = knot(k);
+    const Knot& b = knot(k + 1);
+    const int p = a.phase;
+    const cmc::Variable<1>& dt = jump->dt[static_cast<std::size_t>(p)];
+    P.AddCost(PoseCollocation{}, 2e-3, a.T[0], b.T[0], a.V[0], b.V[0], dt);
+    P.AddCost(Trapezoid<6>{}, 2e-3, a.V[0], b.V[0], a.A[0], b.A[0], dt);
+    const std::vector<int> stance = PhaseContacts(p);
+    for (int j = 0; j < 12; ++j) {
+      const std::size_t s = static_cast<std::size_t>(j);
+      const int leg = j % 4;
+      const bool swing = std::find(stance.begin(), stance.end(), leg) == stance.end();
+      if (swing) {
+        P.AddCost(Trapezoid<1>{}, 1e-2, a.q[s], b.q[s], a.qd[s], b.qd[s], dt);
+        P.AddCost(Trapezoid<1>{}, 1e-2, a.qd[s], b.qd[s], a.qdd[s], b.qdd[s], dt);
+      }
+      P.AddCost(TorqueJerk{}, 3.0, a.tau[s], b.tau[s], dt);
+    }
+    if (p != 2) {
+      for (int leg : stance)
+        P.AddCost(ForceJerk{}, 10.0, a.lambda[static_cast<std::size_t>(leg)],
+                  b.lambda[static_cast<std::size_t>(leg)], dt);
+    }
+    // Clearance between the knots, of the points that are not the phase robot's stance feet.
+    for (double r : {0.25, 0.5, 0.75}) {
+      const Eigen::Vector3d body_front(0.44, 0.0, -0.095), body_back(-0.44, 0.0, -0.095);
+      for (const Eigen::Vector3d& pt : {body_front, body_back})
+        P.AddCost(InterKnotClearance{pt, r, 5e-3, o.hurdle}, 1e-3, a.T[0], b.T[0]);
+      for (int leg = 0; leg < 4; ++leg) {
+        const std::size_t upper = static_cast<std::size_t>(robot.upper_joint(leg) + 1);
+        const std::size_t lower = static_cast<std::size_t>(robot.lower_link(leg));
+        P.AddCost(InterKnotClearance{Eigen::Vector3d(-0.125, 0.0, 0.0), r, 5e-3, o.hurdle}, 1e-3,
+                  a.T[upper], b.T[upper]);
+        if (std::find(stance.begin(), stance.end(), leg) == stance.end())
+          P.AddCost(InterKnotClearance{robot.contact_in_com, r, 5e-3, o.hurdle}, 1e-3,
+                    a.T[lower], b.T[lower]);
+      }
+    }
+  }
+  for (int k = 0; k < K; ++k) {
+    const Knot& a = knot(k);
+    for (int j = 0; j < 12; ++j) P.AddCost(Value<1>{}, 10.0, a.tau[static_cast<std::size_t>(j)]);
+    // Symmetry of the fl/fr and rl/rr pairs: hips q_L + q_R, upper and lower q_R - q_L.
+    for (int base : {0, 4, 8}) {
+      for (int pair : {0, 2}) {
+        const std::size_t l = static_cast<std::size_t>(base + pair), r = l + 1;
+        P.AddCost(Symmetry{base == 0}, 0.1, a.q[l], a.q[r]);
+      }
+    }
+  }
+  const Knot& last = knot(K - 1);
+  for (int j = 0; j < 12; ++j) {
+    P.AddCost(Value<1>{}, 2e-3, last.q[static_cast<std::size_t>(j)]);
+    P.AddCost(Value<1>{}, 1e-2, last.qd[static_cast<std::size_t>(j)]);
+  }
+  P.AddCost(Value<6>{}, 2e-3, last.V[0]);
+  Pose<double> target = start;
+  target.t.x() += o.jump_length;
+  P.AddCost(PosePrior{target}, 2e-3, last.T[0]);
+}
+
+/// Builds the jump's variables, equalities, inequalities and costs (see the file comment). The
 /// initial values are the nominal stance at every knot (the initial guess replaces them).
 inline bool BuildJump(const Robot& robot, const JumpOptions& o, Jump* jump, std::string* why) {
   internal::Phases(o, jump);
@@ -292,6 +482,7 @@ inline bool BuildJump(const Robot& robot, const JumpOptions& o, Jump* jump, std:
     P.AddBounds(jump->dt[s], cmc::Vector<1>(o.dt_min[s]),
                 cmc::Vector<1>(std::numeric_limits<double>::infinity()));
   }
+  AddJumpCosts(robot, o, rest[0], jump);
   if (!P.IsValid(why)) return false;
   if (!P.Finalize()) {
     if (why != nullptr) *why = "Finalize failed";
