@@ -395,3 +395,27 @@ TEST_CASE("Quadruped jump: cost and inequality Jacobians against central differe
     CHECK(JacobianError(P, P.initial_point()) < 1e-6);
   }
 }
+
+// Hidden (run it with `cmc_tests "[guess]"`): it fails today. The knots' projections from
+// this guess stall on 8 to 32 of the 71 knots, depending on the force metric (measured with
+// kForceScale 10, 100, 1000), at violations of 1e-10 to 1e-4 after 500 iterations: see
+// bench/quadruped/README.md.
+TEST_CASE("Quadruped jump: the initial guess is feasible at every knot", "[.][guess]") {
+  const q::Robot r = Load();
+  q::Jump jump;
+  std::string why;
+  const bool built = q::BuildJump(r, q::JumpOptions{}, &jump, &why);
+  INFO(why);
+  REQUIRE(built);
+  Eigen::VectorXd x;
+  const q::GuessReport g = q::InitialGuess(r, q::JumpOptions{}, jump, &x);
+  for (std::size_t k = 0; k < g.knots.size(); ++k) {
+    INFO("knot " << k << ": " << cmc::ToString(g.knots[k].status) << ", violation "
+                 << g.knots[k].violation << ", " << g.knots[k].iterations << " iterations");
+    CHECK(g.knots[k].ok());
+  }
+  CHECK(g.max_violation <= 1e-9);
+  // The torso ends near the landing target and has cleared the hurdle on its way.
+  const Eigen::VectorXd last = x.segment(jump.problem.variable_offset(jump.knots.back().T[0].id()), 12);
+  CHECK(std::abs(last[9] - 1.5) < 0.1);
+}

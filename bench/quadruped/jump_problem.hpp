@@ -27,6 +27,7 @@
 #include <Eigen/Core>
 
 #include <cmc/problem.hpp>
+#include <cmc/sparse/component_projection.hpp>
 
 #include "factors.hpp"
 #include "robot.hpp"
@@ -489,6 +490,162 @@ inline bool BuildJump(const Robot& robot, const JumpOptions& o, Jump* jump, std:
     return false;
   }
   return true;
+}
+
+// InitialGuess's metric: a force or torque entry counts 1 / kForceScale of a kinematic one.
+inline constexpr double kForceScale = 100.0;
+
+/// The result of InitialGuess: per knot, the projection's outcome.
+struct GuessReport {
+  std::vector<cmc::RetractionResult> knots;
+  double max_violation = 0.0;  // over the whole problem at the guess
+  bool ok() const {
+    for (const cmc::RetractionResult& r : knots)
+      if (!r.ok()) return false;
+    return true;
+  }
+};
+
+/// The per-knot feasible initial guess, in the reference's spirit (quadruped-spec.md section
+/// 3.4) but with cmc's own projection instead of penalty solves: a torso motion integrated
+/// from constant world accelerations (take-off, rear-leg push, flight), the landing knots
+/// lowered onto the shifted footholds, joint angles warm-started from the previous knot and
+/// interpolated to zero for the swing legs, every link's pose, twist and acceleration by the
+/// screw model, the weight shared among the contact feet; then each knot's component
+/// projected onto its constraint set (ComponentProjection::Project: the nearest feasible
+/// point). The knots are consistent on their own, not with each other: the collocation costs
+/// are what the solve lowers.
+inline GuessReport InitialGuess(const Robot& robot, const JumpOptions& o, const Jump& jump,
+                                Eigen::VectorXd* x,
+                                const cmc::sparse::ComponentProjection& projection =
+                                    cmc::sparse::ComponentProjection()) {
+  const cmc::Problem& P = jump.problem;
+  *x = P.initial_point();
+  GuessReport report;
+  const int K = static_cast<int>(jump.knots.size());
+  const int b1 = jump.first_step[1], b2 = jump.first_step[2], b3 = jump.first_step[3];
+  auto set = [&](const auto& var, const auto& value) {
+    x->segment(P.variable_offset(var.id()), var.size()) = value;
+  };
+  auto get = [&](const auto& var) {
+    return Eigen::VectorXd(x->segment(P.variable_offset(var.id()), var.size()));
+  };
+  // The torso's reference motion.
+  std::vector<Pose<double>> torso(static_cast<std::size_t>(K));
+  std::vector<Vec6<double>> twist(static_cast<std::size_t>(K)), accel(static_cast<std::size_t>(K));
+  torso[0] = {Eigen::Matrix3d::Identity(), Eigen::Vector3d(0.0, 0.0, robot.nominal_height)};
+  twist[0].setZero();
+  for (int k = 0; k < K; ++k) {
+    const std::size_t s = static_cast<std::size_t>(k);
+    Vec6<double> aw;
+    if (k < b1) aw << 0.0, -5.0, 0.0, 3.0, 0.0, 5.0;
+    else if (k < b2) aw << 0.0, 5.0, 0.0, 5.0, 0.0, 5.0;
+    else aw << 0.0, 0.0, 0.0, 0.0, 0.0, -9.8;
+    accel[s] = Adjoint<double>(Inverse(torso[s]), aw);
+    if (k + 1 < K) {
+      const double dt = o.dt[static_cast<std::size_t>(jump.knots[s].phase)];
+      torso[s + 1] = Compose(torso[s], Exp<double>(dt * twist[s]));
+      twist[s + 1] = twist[s] + dt * accel[s];
+    }
+  }
+  for (int k = b3; k < K; ++k) {  // landing: from 0.3 m above the shifted stance, at rest
+    const std::size_t s = static_cast<std::size_t>(k);
+    const double frac = static_cast<double>(k - b3) / static_cast<double>(K - 1 - b3);
+    torso[s] = {Eigen::Matrix3d::Identity(),
+                Eigen::Vector3d(o.jump_length, 0.0, robot.nominal_height + 0.3 * (1.0 - frac))};
+    twist[s].setZero();
+    accel[s].setZero();
+  }
+
+  std::array<double, 12> q_prev{}, q_at_b1{}, q_at_b2{};
+  cmc::sparse::ComponentProjection::Workspace ws;
+  const double weight = robot.total_mass() * 9.8;
+  // Knots in order, then the landing knots backwards from the last (as the reference).
+  std::vector<int> order;
+  for (int k = 0; k < b3; ++k) order.push_back(k);
+  for (int k = K - 1; k >= b3; --k) order.push_back(k);
+  report.knots.assign(static_cast<std::size_t>(K), cmc::RetractionResult{});
+  for (int k : order) {
+    const std::size_t s = static_cast<std::size_t>(k);
+    const Knot& kn = jump.knots[s];
+    if (k == K - 1) q_prev.fill(0.0);
+    std::array<double, 12> q = q_prev;
+    for (int j = 0; j < 12; ++j) {
+      const std::size_t js = static_cast<std::size_t>(j);
+      const bool front = j % 4 < 2;
+      if (k > b1 && k <= b2 && front)
+        q[js] = q_at_b1[js] * static_cast<double>(b2 - k) / static_cast<double>(b2 - b1);
+      if (k > b2 && k < b3)
+        q[js] = q_at_b2[js] * static_cast<double>(b3 - k) / static_cast<double>(b3 - b2);
+    }
+    // Links by the screw model, joints at rest in velocity and acceleration.
+    std::array<Pose<double>, 13> T;
+    std::array<Vec6<double>, 13> V, A;
+    T[0] = torso[s];
+    V[0] = twist[s];
+    A[0] = accel[s];
+    for (int j = 0; j < 12; ++j) {
+      const Joint& jt = robot.joints[static_cast<std::size_t>(j)];
+      const std::size_t pa = static_cast<std::size_t>(jt.parent);
+      const std::size_t ch = static_cast<std::size_t>(jt.child);
+      const Pose<double> pc = internal::ParentFromChild(jt, q[static_cast<std::size_t>(j)]);
+      T[ch] = Compose(T[pa], pc);
+      V[ch] = Adjoint<double>(Inverse(pc), V[pa]);
+      A[ch] = Adjoint<double>(Inverse(pc), A[pa]);
+    }
+    for (int i = 0; i < 13; ++i) {
+      const std::size_t is = static_cast<std::size_t>(i);
+      set(kn.T[is], cmc::PackPose(T[is].R, T[is].t));
+      set(kn.V[is], V[is]);
+      set(kn.A[is], A[is]);
+    }
+    for (int j = 0; j < 12; ++j) {
+      const std::size_t js = static_cast<std::size_t>(j);
+      set(kn.q[js], cmc::Vector<1>(q[js]));
+      set(kn.qd[js], cmc::Vector<1>(0.0));
+      set(kn.qdd[js], cmc::Vector<1>(0.0));
+    }
+    for (int leg : kn.contacts) {
+      const std::size_t l = static_cast<std::size_t>(leg);
+      const double share = kn.is_leaving(leg) ? 0.0 : weight / static_cast<double>(kn.contacts.size() - kn.leaving.size());
+      set(kn.lambda[l], Eigen::Vector3d(0.0, 0.0, share));
+    }
+    // Project the knot, in a metric where forces and torques (tens of newtons from zero) are
+    // cheap to move against the kinematics: in the problem's units the nearest point trades
+    // newtons for radians one to one, and its Newton iteration crawls (multipliers of the
+    // size of the forces times the kinematics' curvature).
+    const int c = P.component_of(kn.T[0].id());
+    Eigen::VectorXd inv_scale = Eigen::VectorXd::Ones(P.ambient_size());
+    auto cheap = [&](const auto& var) {
+      if (var.valid()) inv_scale.segment(P.variable_offset(var.id()), var.size()).setConstant(kForceScale);
+    };
+    for (int j = 0; j < 12; ++j) {
+      const std::size_t js = static_cast<std::size_t>(j);
+      cheap(kn.F_parent[js]);
+      cheap(kn.F_child[js]);
+      cheap(kn.tau[js]);
+    }
+    for (int leg : kn.contacts) {
+      cheap(kn.F_contact[static_cast<std::size_t>(leg)]);
+      cheap(kn.lambda[static_cast<std::size_t>(leg)]);
+    }
+    if (kn.redundancy.valid()) cheap(kn.redundancy);
+    Eigen::VectorXd z, y;
+    P.GatherComponent(c, inv_scale, &ws.project_inv_scale);
+    P.GatherComponent(c, *x, &z);
+    z.array() /= ws.project_inv_scale.array();  // the scaled point s (.) z, s = 1 / inv_scale
+    report.knots[s] = projection.Project(P, c, z, &y, &ws);
+    if (report.knots[s].ok()) {
+      y.array() *= ws.project_inv_scale.array();
+      P.ScatterComponent(c, y, x);
+    }
+    for (int j = 0; j < 12; ++j)
+      q_prev[static_cast<std::size_t>(j)] = get(kn.q[static_cast<std::size_t>(j)])[0];
+    if (k == b1) q_at_b1 = q_prev;
+    if (k == b2) q_at_b2 = q_prev;
+  }
+  report.max_violation = P.MaxViolation(*x);
+  return report;
 }
 
 /// The counts of a built jump (cmc's and the reference's, see JumpCounts).
