@@ -46,9 +46,20 @@ Vec6 BodyTwist(const Path& T, double t, double h = 1e-5) {
   return q::Log(q::Between(T(t - h), T(t + h))) / (2.0 * h);
 }
 
+void Build(const q::Robot& r, q::Jump* jump) {
+  std::string why;
+  const bool built = q::BuildJump(r, q::JumpOptions{}, jump, &why);
+  INFO(why);
+  REQUIRE(built);
+}
+
 // Every factor's Jacobian (AD, through cmc::Problem as a cost) against central differences
 // of its residual, at x; the worst relative error.
 double JacobianError(cmc::Problem& P, const Eigen::VectorXd& x) {
+  std::string why;
+  const bool valid = P.IsValid(&why);
+  INFO(why);
+  REQUIRE(valid);
   REQUIRE(P.Finalize());
   cmc::CostEvaluation e, plus, minus;
   REQUIRE(P.EvaluateCosts(x, &e, true) == cmc::EvalStatus::kOk);
@@ -300,10 +311,6 @@ TEST_CASE("Quadruped factors: AD Jacobians against central differences, on and o
       P.AddCost(q::ContactZeroMoment{r.contact_in_com}, 1.0, fc);
       P.AddCost(q::PosePrior{at_zero ? TP : TC}, 1.0, tp);
       P.AddCost(q::ContactRedundancy{}, 1.0, l0, l1, l2, l3, red);
-      std::string why;
-      const bool valid = P.IsValid(&why);
-      INFO(why);
-      REQUIRE(valid);
       INFO("off SO(3) by " << off << (at_zero ? ", at the identity" : ""));
       CHECK(JacobianError(P, P.initial_point()) < 1e-6);
     }
@@ -316,10 +323,7 @@ TEST_CASE("Quadruped jump: the reference's counts", "[quadruped]") {
   // 2,414 inequality rows, manifold dimension 2,260, 75 components.
   const q::Robot r = Load();
   q::Jump jump;
-  std::string why;
-  const bool built = q::BuildJump(r, q::JumpOptions{}, &jump, &why);
-  INFO(why);
-  REQUIRE(built);
+  Build(r, &jump);
   const q::JumpCounts n = q::MeasuredCounts(jump);
   CHECK(n.variables == 32194);
   CHECK(n.ambient == 37732);
@@ -387,10 +391,6 @@ TEST_CASE("Quadruped jump: cost and inequality Jacobians against central differe
     P.AddCost(q::Clearance{p, hurdle}, 1.0, ta);
     P.AddCost(q::FrictionCone{}, 1.0, l2);
     P.AddCost(q::FrictionCone{}, 1.0, l0);
-    std::string why;
-    const bool valid = P.IsValid(&why);
-    INFO(why);
-    REQUIRE(valid);
     INFO("depth " << depth);
     CHECK(JacobianError(P, P.initial_point()) < 1e-6);
   }
@@ -403,10 +403,7 @@ TEST_CASE("Quadruped jump: cost and inequality Jacobians against central differe
 TEST_CASE("Quadruped jump: the initial guess is feasible at every knot", "[.][guess]") {
   const q::Robot r = Load();
   q::Jump jump;
-  std::string why;
-  const bool built = q::BuildJump(r, q::JumpOptions{}, &jump, &why);
-  INFO(why);
-  REQUIRE(built);
+  Build(r, &jump);
   Eigen::VectorXd x;
   const q::GuessReport g = q::InitialGuess(r, q::JumpOptions{}, jump, &x);
   for (std::size_t k = 0; k < g.knots.size(); ++k) {

@@ -548,6 +548,38 @@ TEST_CASE("step QP: the iteration cap returns a feasible point", "[sparse][qp]")
   }
 }
 
+TEST_CASE("step QP: capped solves resumed from their working sets reach the optimum",
+          "[sparse][qp]") {
+  // At a degenerate vertex (every row through theta = 0) the first iterations add rows at
+  // step length zero and leave the objective at 0. A capped solve must hand on the working
+  // set it reached: resumed from it, the next solve goes on, so a few capped solves in a row
+  // reach the optimum (the trust-region loop resumes a capped QP that has not moved this way).
+  std::mt19937 rng(67);
+  for (int trial = 0; trial < 12; ++trial) {
+    BlockProblem p = RandomProblem(&rng, std::vector<int>(4, 8), std::vector<int>(4, 30));
+    for (QpBlock& b : p.blocks) {
+      b.lower.setZero();
+      b.rows.col(0) = b.rows.col(0).cwiseAbs() + 0.5 * Vec::Ones(b.rows.rows());
+    }
+    const Result full = Solve(p);
+    REQUIRE(full.info.status == QpStatus::kSolved);
+    cmc::sparse::BlockQpOptions options;
+    options.max_iterations = 2;
+    cmc::sparse::BlockQp qp(options);
+    Result r;
+    int solves = 0;
+    do {
+      r = Solve(&qp, p, r.working);
+      ++solves;
+    } while (r.info.status == QpStatus::kMaxIterations && solves < 10 * full.info.iterations);
+    INFO("trial " << trial << ": " << full.info.iterations << " iterations uncapped, " << solves
+                  << " capped solves");
+    CHECK(r.info.status == QpStatus::kSolved);
+    CHECK(std::abs(Objective(p, r.x) - Objective(p, full.x)) <=
+          1e-9 * (1.0 + std::abs(Objective(p, full.x))));
+  }
+}
+
 TEST_CASE("step QP: scaling a row or the whole problem changes nothing", "[sparse][qp]") {
   std::mt19937 rng(53);
   for (int trial = 0; trial < 20; ++trial) {

@@ -12,9 +12,10 @@
 //
 // A solver is one function with the signature of SolveFn, listed in kSolvers: `--solver ipopt`
 // (IPOPT with MUMPS and exact Hessians), `--solver cmc` (cmc's sparse LM), and the paper's
-// baselines on cmc's LM, `penalty`, `augl`, `sqp` and `cmopt` (cmc/sparse/baselines.hpp). Every row
-// has equality_violation and inequality_violation at the final point (problem units; every
-// constraint tolerance is 1).
+// baselines on cmc's LM, `penalty`, `augl`, `sqp` and `cmopt` (cmc/sparse/baselines.hpp).
+// Every row has the final point's equality_violation and inequality_violation (largest row,
+// problem units) and equality_violation_scaled, inequality_violation_scaled (the paper's
+// measure: 2-norms of the rows over their tolerances, every tolerance 1 on the chain).
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -73,24 +74,43 @@ std::string Quote(const std::string& s) {
 }
 
 // The largest |h| and max(-g, 0) over the problem's equality and inequality factors.
-std::pair<double, double> KindViolations(const cmc::Problem& p, const Eigen::VectorXd& x) {
-  double e = 0.0, i = 0.0;
+// The final point's violations: the largest equality row |h| and inequality violation
+// max(-g, 0) in the problem's units, and the paper's measure, the 2-norms of h / tol and of
+// max(-g, 0) / tol (every tolerance is 1 on the chain, so only the norm differs).
+struct Violations {
+  double equality = 0.0, inequality = 0.0, equality_scaled = 0.0, inequality_scaled = 0.0;
+};
+Violations KindViolations(const cmc::Problem& p, const Eigen::VectorXd& x) {
+  Violations v;
+  double e2 = 0.0, i2 = 0.0;
   Eigen::VectorXd c;
   for (int id = 0; id < p.num_factors(); ++id) {
     const cmc::FactorKind kind = p.factor(id).kind;
     if (kind == cmc::FactorKind::kCost) continue;
     if (p.EvaluateFactor(id, x, &c) != cmc::EvalStatus::kOk) {
       const double inf = std::numeric_limits<double>::infinity();
-      return {inf, inf};
+      return {inf, inf, inf, inf};
     }
     if (c.size() == 0) continue;
     if (kind == cmc::FactorKind::kEquality) {
-      e = std::max(e, c.cwiseAbs().maxCoeff());
+      v.equality = std::max(v.equality, c.cwiseAbs().maxCoeff());
+      e2 += c.squaredNorm();
     } else {
-      i = std::max(i, (-c).maxCoeff());
+      v.inequality = std::max(v.inequality, (-c).maxCoeff());
+      i2 += c.cwiseMin(0.0).squaredNorm();
     }
   }
-  return {e, std::max(i, 0.0)};
+  v.inequality = std::max(v.inequality, 0.0);
+  v.equality_scaled = std::sqrt(e2);
+  v.inequality_scaled = std::sqrt(i2);
+  return v;
+}
+
+std::vector<std::pair<std::string, std::string>> ViolationFields(const Violations& v) {
+  return {{"equality_violation", Number(v.equality)},
+          {"inequality_violation", Number(v.inequality)},
+          {"equality_violation_scaled", Number(v.equality_scaled)},
+          {"inequality_violation_scaled", Number(v.inequality_scaled)}};
 }
 
 bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
@@ -111,10 +131,9 @@ bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::strin
   row->max_violation = run.max_violation;
   row->max_iterate_violation = run.max_iterate_violation;
   const Eigen::Vector2d tip = chain::TipPosition(c, run.x, c.options.knots - 1);
-  const std::pair<double, double> kinds = KindViolations(c.problem, run.x);
-  row->extra = {
-      {"equality_violation", Number(kinds.first)},
-      {"inequality_violation", Number(kinds.second)},
+  const Violations kinds = KindViolations(c.problem, run.x);
+  row->extra = ViolationFields(kinds);
+  row->extra.insert(row->extra.end(), {
       {"cpu_time_s", Number(run.cpu_time_s)},
       {"max_iterate_inf_pr", Number(run.max_iterate_inf_pr)},
       {"checked_iterates", std::to_string(run.checked_iterates)},
@@ -128,7 +147,7 @@ bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::strin
       {"tip_y", Number(tip[1])},
       {"linear_solver", Quote(s.linear_solver)},
       {"tol", Number(s.tol)},
-  };
+  });
   return true;
 }
 
@@ -171,11 +190,10 @@ bool SolveSparse(const char* name, const Solver& solver, const chain::Chain& c, 
   row->cost = s.final_cost;
   row->max_violation = c.problem.MaxViolation(x);
   row->max_iterate_violation = worst;
-  const std::pair<double, double> kinds = KindViolations(c.problem, x);
+  const Violations kinds = KindViolations(c.problem, x);
   const Eigen::Vector2d tip = chain::TipPosition(c, x, c.options.knots - 1);
-  row->extra = {
-      {"equality_violation", Number(kinds.first)},
-      {"inequality_violation", Number(kinds.second)},
+  row->extra = ViolationFields(kinds);
+  row->extra.insert(row->extra.end(), {
       {"gradient_norm", Number(s.gradient_norm)},
       {"rejected_steps", std::to_string(s.rejected_steps)},
       {"inexact_retractions", std::to_string(s.inexact_retractions)},
@@ -184,7 +202,7 @@ bool SolveSparse(const char* name, const Solver& solver, const chain::Chain& c, 
       {"message", Quote(s.message)},
       {"tip_x", Number(tip[0])},
       {"tip_y", Number(tip[1])},
-  };
+  });
   return true;
 }
 

@@ -91,7 +91,7 @@ class SparseSubproblem {
       : problem_(problem), options_(options), policy_(policy), threads_(num_threads), x_(x),
         inv_scale_(inv_scale.size() == x->size() ? inv_scale
                                                  : Eigen::VectorXd::Ones(x->size())),
-        qp_(step_qp) {
+        qp_(step_qp), uncapped_qp_(Uncapped(step_qp)) {
     const int C = problem.num_components();
     frames_.resize(static_cast<std::size_t>(C));
     user_basis_.resize(static_cast<std::size_t>(C));
@@ -396,6 +396,10 @@ class SparseSubproblem {
 
  private:
   static std::size_t At(int i) { return static_cast<std::size_t>(i); }
+  static BlockQpOptions Uncapped(BlockQpOptions o) {
+    o.max_iterations = 0;  // the QP's own cap, 3 (rows + variables) + 10
+    return o;
+  }
 
   bool UseGaussNewton() const { return options_.constraint_curvature && use_gauss_newton_; }
 
@@ -403,7 +407,15 @@ class SparseSubproblem {
   QpInfo SolveDamped(const Eigen::SparseMatrix<double>& M, double lambda) {
     H_ = M;
     for (int i = 0; i < n_; ++i) H_.valuePtr()[diag_[At(i)]] += lambda;
-    return qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
+    const QpInfo info = qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
+    // A capped QP that has not lowered the model yet spent its iterations on degenerate steps
+    // (blocking rows added at step length zero, many rows through theta = 0): its zero step
+    // would end the solve by the step size test. Such a step is finished by the QP with its
+    // own cap and anti-cycling rule, from the working set the capped one reached. Measured on
+    // the (5, 1000) chain, where it ended the solve at iteration 63 (then 147).
+    if (info.status != QpStatus::kMaxIterations || Prediction(M) > cmc::internal::RoundOff(f_))
+      return info;
+    return uncapped_qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
   }
 
   // The model without the curvature's negative part (positive semidefinite): A plus, on each
@@ -746,7 +758,7 @@ class SparseSubproblem {
   Eigen::VectorXd d_, theta_cone_, theta_, y_, grad_;
   std::vector<QpBlock> qp_blocks_;
   std::vector<FlagList<Dynamic>> working_;
-  BlockQp qp_;
+  BlockQp qp_, uncapped_qp_;
   FrameStatus frame_status_ = FrameStatus::kOk;
   double f_ = 0.0, grad_norm_ = 0.0, scale_ = 1.0, normal_motion_ = 0.0;
   int num_active_ = 0;
@@ -775,6 +787,7 @@ class LevenbergMarquardt {
   // step's QP. The first steps of a long trajectory cross hundreds of limits, hundreds of QP
   // iterations each uncapped, more as K grows (`chain_trajectory --links 20 --knots 100
   // --solver cmc --max-iter 20 --step-qp-iterations 0|20` prints the QP's time both ways).
+  // A capped QP that has not lowered the model yet is finished uncapped (SolveDamped).
   BlockQpOptions step_qp = StepQpDefaults();
 
   template <class... Callbacks>

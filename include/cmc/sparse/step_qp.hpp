@@ -997,8 +997,11 @@ class BlockQp {
     }
   }
 
+  // Ties go to the later iterate: after degenerate iterations (a blocking row added at step
+  // length zero) the objective is unchanged but the working set has advanced, and a capped
+  // solve must hand that working set on, or its warm-started successor repeats it.
   void Remember(double f) {
-    if (f < best_f_) {
+    if (f <= best_f_) {
       best_f_ = f;
       best_x_ = x_;
       best_w_.resize(parts_.size());
