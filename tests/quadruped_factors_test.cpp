@@ -347,7 +347,7 @@ TEST_CASE("Quadruped jump: the reference's counts", "[quadruped]") {
     // Per-knot manifold dimension: 12 at knot 0, 24 / 18 / 36 / 30 / 48 elsewhere.
     const long dim = k == 0 ? 12 : k == 20 ? 18 : k == 30 ? 30 : k < 20 || k >= 50 ? 24
                      : k < 30 ? 36 : 48;
-    CHECK(vars - rows == dim);
+    CHECK(n.knot_variables[s] - n.knot_equality_rows[s] == dim);
   }
 }
 

@@ -182,7 +182,9 @@ struct ContactPoint {
   }
 };
 
-/// C2: v + omega x p (the contact point does not move).
+/// C2 on a twist: v + omega x p (the contact point does not move); C3 on an acceleration
+/// (ContactAccel): a + alpha x p, the body-frame spatial acceleration of the contact point
+/// (no omega x (omega x p) term, as the reference).
 struct ContactVelocity {
   static constexpr int kOutputSize = 3;
   using Blocks = cmc::BlockSizes<6>;
@@ -194,20 +196,7 @@ struct ContactVelocity {
     return true;
   }
 };
-
-/// C3: a + alpha x p (the body-frame spatial acceleration of the contact point; no
-/// omega x (omega x p) term, as the reference).
-struct ContactAccel {
-  static constexpr int kOutputSize = 3;
-  using Blocks = cmc::BlockSizes<6>;
-  Eigen::Vector3d point_in_com;
-  template <class T>
-  bool operator()(const cmc::Vector<6, T>& A, cmc::Vector<3, T>& r) const {
-    r = A.template tail<3>() +
-        Vec3<T>(A.template head<3>()).cross(point_in_com.template cast<T>());
-    return true;
-  }
-};
+using ContactAccel = ContactVelocity;
 
 /// C4: R f^c - lambda (the contact wrench's force in the world is lambda).
 struct WorldContactForce {
@@ -229,6 +218,19 @@ struct ContactZeroMoment {
   template <class T>
   bool operator()(const cmc::Vector<6, T>& F, cmc::Vector<3, T>& r) const {
     r = F.template head<3>() - point_in_com.template cast<T>().cross(Vec3<T>(F.template tail<3>()));
+    return true;
+  }
+};
+
+/// The value itself: knot 0's torso twist and a leaving foot's wrench (equalities), the
+/// actuation and the final state (costs).
+template <int N>
+struct Value {
+  static constexpr int kOutputSize = N;
+  using Blocks = cmc::BlockSizes<N>;
+  template <class T>
+  bool operator()(const cmc::Vector<N, T>& x, cmc::Vector<N, T>& r) const {
+    r = x;
     return true;
   }
 };

@@ -75,17 +75,6 @@ struct FrictionCone {
   }
 };
 
-/// Twist (or any 6-vector) at zero: knot 0's torso twist.
-struct ZeroVector6 {
-  static constexpr int kOutputSize = 6;
-  using Blocks = cmc::BlockSizes<6>;
-  template <class T>
-  bool operator()(const cmc::Vector<6, T>& v, cmc::Vector<6, T>& r) const {
-    r = v;
-    return true;
-  }
-};
-
 /// Torso pose collocation: Log(T_{k+1}^-1 T_k Exp(dt (V_k + V_{k+1}) / 2)).
 struct PoseCollocation {
   static constexpr int kOutputSize = 6;
@@ -111,18 +100,6 @@ struct Trapezoid {
                   const cmc::Vector<N, T>& y0, const cmc::Vector<N, T>& y1,
                   const cmc::Vector<1, T>& dt, cmc::Vector<N, T>& r) const {
     r = x0 + 0.5 * dt[0] * (y0 + y1) - x1;
-    return true;
-  }
-};
-
-/// The value itself (actuation, final joint angles and velocities, final torso twist).
-template <int N>
-struct Value {
-  static constexpr int kOutputSize = N;
-  using Blocks = cmc::BlockSizes<N>;
-  template <class T>
-  bool operator()(const cmc::Vector<N, T>& x, cmc::Vector<N, T>& r) const {
-    r = x;
     return true;
   }
 };
@@ -431,7 +408,7 @@ inline bool BuildJump(const Robot& robot, const JumpOptions& o, Jump* jump, std:
         P.AddEquality(ContactAccel{robot.contact_in_com}, kn.A[link]);
         P.AddEquality(WorldContactForce{}, kn.T[link], kn.F_contact[l], kn.lambda[l]);
         if (kn.is_leaving(leg)) {
-          P.AddEquality(ZeroVector6{}, kn.F_contact[l]);
+          P.AddEquality(Value<6>{}, kn.F_contact[l]);
         } else {
           P.AddEquality(ContactZeroMoment{robot.contact_in_com}, kn.F_contact[l]);
         }
@@ -445,7 +422,7 @@ inline bool BuildJump(const Robot& robot, const JumpOptions& o, Jump* jump, std:
                     kn.redundancy);
     if (k == 0) {
       P.AddEquality(PosePrior{rest[0]}, kn.T[0]);
-      P.AddEquality(ZeroVector6{}, kn.V[0]);
+      P.AddEquality(Value<6>{}, kn.V[0]);
     }
 
     // Inequalities: joint limits, clearance of the points that are not feet in contact, the
@@ -557,6 +534,25 @@ inline GuessReport InitialGuess(const Robot& robot, const JumpOptions& o, const 
     accel[s].setZero();
   }
 
+  // The projection's metric (see below): 1 / s per entry of the flat point.
+  Eigen::VectorXd inv_scale = Eigen::VectorXd::Ones(P.ambient_size());
+  auto cheap = [&](const auto& var) {
+    if (var.valid())
+      inv_scale.segment(P.variable_offset(var.id()), var.size()).setConstant(kForceScale);
+  };
+  for (const Knot& kn : jump.knots) {
+    for (int j = 0; j < 12; ++j) {
+      const std::size_t js = static_cast<std::size_t>(j);
+      cheap(kn.F_parent[js]);
+      cheap(kn.F_child[js]);
+      cheap(kn.tau[js]);
+    }
+    for (int leg : kn.contacts) {
+      cheap(kn.F_contact[static_cast<std::size_t>(leg)]);
+      cheap(kn.lambda[static_cast<std::size_t>(leg)]);
+    }
+    cheap(kn.redundancy);
+  }
   std::array<double, 12> q_prev{}, q_at_b1{}, q_at_b2{};
   cmc::sparse::ComponentProjection::Workspace ws;
   const double weight = robot.total_mass() * 9.8;
@@ -615,21 +611,6 @@ inline GuessReport InitialGuess(const Robot& robot, const JumpOptions& o, const 
     // newtons for radians one to one, and its Newton iteration crawls (multipliers of the
     // size of the forces times the kinematics' curvature).
     const int c = P.component_of(kn.T[0].id());
-    Eigen::VectorXd inv_scale = Eigen::VectorXd::Ones(P.ambient_size());
-    auto cheap = [&](const auto& var) {
-      if (var.valid()) inv_scale.segment(P.variable_offset(var.id()), var.size()).setConstant(kForceScale);
-    };
-    for (int j = 0; j < 12; ++j) {
-      const std::size_t js = static_cast<std::size_t>(j);
-      cheap(kn.F_parent[js]);
-      cheap(kn.F_child[js]);
-      cheap(kn.tau[js]);
-    }
-    for (int leg : kn.contacts) {
-      cheap(kn.F_contact[static_cast<std::size_t>(leg)]);
-      cheap(kn.lambda[static_cast<std::size_t>(leg)]);
-    }
-    if (kn.redundancy.valid()) cheap(kn.redundancy);
     Eigen::VectorXd z, y;
     P.GatherComponent(c, inv_scale, &ws.project_inv_scale);
     P.GatherComponent(c, *x, &z);

@@ -344,9 +344,10 @@ class MeritSubproblem {
     if (merit_system_) inner_.SetGroupWeights(qp_weights_);
     merit_system_ = false;
     if (!inner_.Linearize(summary)) return false;
-    e0_ = std::sqrt(inner_.GroupSquaredNorm(1, false));
-    i0_ = std::sqrt(inner_.GroupSquaredNorm(2, false));
-    merit0_ = merit_(0.5 * inner_.GroupSquaredNorm(0, false), e0_, i0_);
+    inner_.GroupSquaredNorms(false, &norms_);
+    e0_ = std::sqrt(norms_[1]);
+    i0_ = std::sqrt(norms_[2]);
+    merit0_ = merit_(0.5 * norms_[0], e0_, i0_);
     return true;
   }
   double cost() const { return merit0_; }
@@ -372,9 +373,8 @@ class MeritSubproblem {
     double f_new = 0.0, weighted = 0.0;
     const EvalStatus s = inner_.Decrease(&f_new, &weighted);  // evaluates the trial point
     if (s != EvalStatus::kOk) return s;
-    *merit_new = merit_(0.5 * inner_.GroupSquaredNorm(0, true),
-                        std::sqrt(inner_.GroupSquaredNorm(1, true)),
-                        std::sqrt(inner_.GroupSquaredNorm(2, true)));
+    inner_.GroupSquaredNorms(true, &norms_);
+    *merit_new = merit_(0.5 * norms_[0], std::sqrt(norms_[1]), std::sqrt(norms_[2]));
     *actual = merit0_ - *merit_new;
     return EvalStatus::kOk;
   }
@@ -412,6 +412,7 @@ class MeritSubproblem {
   MeritWeights merit_;
   std::vector<double> qp_weights_;
   bool merit_system_ = false;  // the inner model has the merit system's weights
+  std::vector<double> norms_;  // per group |r_g|^2 (scratch)
   double e0_ = 0.0, i0_ = 0.0, merit0_ = 0.0, predicted_ = 0.0;
 };
 

@@ -257,13 +257,12 @@ class SparseSubproblem {
     CombineGroups();
     WriteValues();
   }
-  // |r_g|^2 of group g at x, or at the trial point y (after Decrease).
-  double GroupSquaredNorm(int g, bool at_trial) const {
+  // |r_g|^2 of every group g at x, or at the trial point y (after Decrease), in one pass.
+  void GroupSquaredNorms(bool at_trial, std::vector<double>* out) const {
     const CostEvaluation& e = at_trial ? costs_y_ : costs_;
-    double s = 0.0;
+    out->assign(group_weight_.size(), 0.0);
     for (int k = 0; k < e.num_costs(); ++k)
-      if (group_[At(k)] == g) s += e.Residual(k).squaredNorm();
-    return s;
+      (*out)[At(group_[At(k)])] += e.Residual(k).squaredNorm();
   }
   // |r_g + J_g B theta|^2 of group g for the last step theta (as the model sees it:
   // |r_g|^2 + 2 d_g.theta + theta^T A_g theta, at least 0).
