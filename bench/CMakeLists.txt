@@ -75,3 +75,4 @@ endif()
 
 # The planar-chain trajectory benchmark beside IPOPT (docs/chain.md).
 add_subdirectory(chain)
+add_subdirectory(quadruped)

@@ -396,11 +396,11 @@ TEST_CASE("Quadruped jump: cost and inequality Jacobians against central differe
   }
 }
 
-// Hidden (run it with `cmc_tests "[guess]"`): it fails today. The knots' projections from
-// this guess stall on 8 to 32 of the 71 knots, depending on the force metric (measured with
-// kForceScale 10, 100, 1000), at violations of 1e-10 to 1e-4 after 500 iterations: see
-// bench/quadruped/README.md.
-TEST_CASE("Quadruped jump: the initial guess is feasible at every knot", "[.][guess]") {
+// Every knot's projection once stalled here (8 to 32 of the 71 knots, depending on the force
+// metric): past a focal point of the set the projection's reduced Hessian is indefinite, and
+// Gauss-Newton steps were cut to slivers; the iterates alternated between feasible points and
+// slightly infeasible ones until the cap.
+TEST_CASE("Quadruped jump: the initial guess is feasible at every knot", "[quadruped][guess]") {
   const q::Robot r = Load();
   q::Jump jump;
   Build(r, &jump);

@@ -30,6 +30,7 @@
 #include <cmc/sparse/baselines.hpp>
 #include <cmc/sparse/levenberg_marquardt.hpp>
 
+#include "../common/bench_run.hpp"
 #include "chain_problem.hpp"
 #include "ipopt_adapter.hpp"
 
@@ -42,76 +43,13 @@ struct Args {
   double max_cpu_time = 3600.0;
 };
 
-/// One row of "results". std::nullopt is written as null.
-struct ResultRow {
-  std::string solver, status;
-  int threads = 1;
-  bool converged = false;
-  std::optional<int> iterations;
-  std::optional<double> time_s, time_per_iteration_s, linearize_time_s, step_time_s,
-      retract_time_s, cost, max_violation, max_iterate_violation;
-  // Solver-specific extras, already formatted as JSON values.
-  std::vector<std::pair<std::string, std::string>> extra;
-};
+using bench::Number;
+using bench::Quote;
+using bench::ResultRow;
 
 /// Fills `row` and returns true when the solver ran (whatever its status); false with `why`
 /// when it is not available.
 using SolveFn = bool (*)(const chain::Chain&, const Args&, ResultRow* row, std::string* why);
-
-std::string Number(std::optional<double> v) {
-  if (!v || !std::isfinite(*v)) return "null";
-  char b[32];
-  std::snprintf(b, sizeof b, "%.9g", *v);
-  return b;
-}
-std::string Quote(const std::string& s) {
-  std::string out = "\"";
-  for (char ch : s) {
-    if (ch == '"' || ch == '\\') out += '\\';
-    out += ch;
-  }
-  return out + "\"";
-}
-
-// The largest |h| and max(-g, 0) over the problem's equality and inequality factors.
-// The final point's violations: the largest equality row |h| and inequality violation
-// max(-g, 0) in the problem's units, and the paper's measure, the 2-norms of h / tol and of
-// max(-g, 0) / tol (every tolerance is 1 on the chain, so only the norm differs).
-struct Violations {
-  double equality = 0.0, inequality = 0.0, equality_scaled = 0.0, inequality_scaled = 0.0;
-};
-Violations KindViolations(const cmc::Problem& p, const Eigen::VectorXd& x) {
-  Violations v;
-  double e2 = 0.0, i2 = 0.0;
-  Eigen::VectorXd c;
-  for (int id = 0; id < p.num_factors(); ++id) {
-    const cmc::FactorKind kind = p.factor(id).kind;
-    if (kind == cmc::FactorKind::kCost) continue;
-    if (p.EvaluateFactor(id, x, &c) != cmc::EvalStatus::kOk) {
-      const double inf = std::numeric_limits<double>::infinity();
-      return {inf, inf, inf, inf};
-    }
-    if (c.size() == 0) continue;
-    if (kind == cmc::FactorKind::kEquality) {
-      v.equality = std::max(v.equality, c.cwiseAbs().maxCoeff());
-      e2 += c.squaredNorm();
-    } else {
-      v.inequality = std::max(v.inequality, (-c).maxCoeff());
-      i2 += c.cwiseMin(0.0).squaredNorm();
-    }
-  }
-  v.inequality = std::max(v.inequality, 0.0);
-  v.equality_scaled = std::sqrt(e2);
-  v.inequality_scaled = std::sqrt(i2);
-  return v;
-}
-
-std::vector<std::pair<std::string, std::string>> ViolationFields(const Violations& v) {
-  return {{"equality_violation", Number(v.equality)},
-          {"inequality_violation", Number(v.inequality)},
-          {"equality_violation_scaled", Number(v.equality_scaled)},
-          {"inequality_violation_scaled", Number(v.inequality_scaled)}};
-}
 
 bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
   chain::IpoptSettings s;
@@ -131,8 +69,7 @@ bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::strin
   row->max_violation = run.max_violation;
   row->max_iterate_violation = run.max_iterate_violation;
   const Eigen::Vector2d tip = chain::TipPosition(c, run.x, c.options.knots - 1);
-  const Violations kinds = KindViolations(c.problem, run.x);
-  row->extra = ViolationFields(kinds);
+  row->extra = bench::ViolationFields(bench::KindViolations(c.problem, {}, run.x));
   row->extra.insert(row->extra.end(), {
       {"cpu_time_s", Number(run.cpu_time_s)},
       {"max_iterate_inf_pr", Number(run.max_iterate_inf_pr)},
@@ -160,49 +97,14 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->options.max_solver_time_in_seconds = a.max_cpu_time;
 }
 
-// One of cmc's sparse solvers (the LM or a baseline built on it): every iterate is checked
-// with the problem's own MaxViolation in the callback (outside the timed solve's statistics
-// only in that it adds one constraint evaluation per iterate).
+// One of cmc's sparse solvers (the LM or a baseline built on it), from the chain's guess.
 template <class Solver>
 bool SolveSparse(const char* name, const Solver& solver, const chain::Chain& c, const Args& a,
                  ResultRow* row) {
   Eigen::VectorXd x = c.problem.initial_point();
-  double worst = 0.0;
-  const cmc::Summary s =
-      solver.Solve(c.problem, &x, [&](const cmc::IterationSummary& it,
-                                      const Eigen::VectorXd& xi) {
-        worst = std::max(worst, c.problem.MaxViolation(xi));
-        if (a.print_level > 0)
-          std::printf("%4d  cost %.9e  |grad| %.3e  step %.3e  damping %.2e  active %d  %.3f s\n",
-                      it.iteration, it.cost, it.gradient_norm, it.step_norm, it.step_size,
-                      it.num_active, it.time_s);
-      });
-  row->solver = name;
-  row->threads = a.threads;
-  row->status = cmc::ToString(s.termination);
-  row->converged = s.converged();
-  row->iterations = s.iterations;
-  row->time_s = s.total_time_s;
-  row->time_per_iteration_s = s.total_time_s / std::max(s.iterations, 1);
-  row->linearize_time_s = s.linearize_time_s;
-  row->step_time_s = s.step_time_s;
-  row->retract_time_s = s.retraction_time_s;
-  row->cost = s.final_cost;
-  row->max_violation = c.problem.MaxViolation(x);
-  row->max_iterate_violation = worst;
-  const Violations kinds = KindViolations(c.problem, x);
+  bench::RunSparse(name, solver, c.problem, {}, &x, a.print_level, a.threads, row);
   const Eigen::Vector2d tip = chain::TipPosition(c, x, c.options.knots - 1);
-  row->extra = ViolationFields(kinds);
-  row->extra.insert(row->extra.end(), {
-      {"gradient_norm", Number(s.gradient_norm)},
-      {"rejected_steps", std::to_string(s.rejected_steps)},
-      {"inexact_retractions", std::to_string(s.inexact_retractions)},
-      {"active_inequalities", std::to_string(s.active_set.size())},
-      {"tangent_dimension", std::to_string(s.tangent_dimension)},
-      {"message", Quote(s.message)},
-      {"tip_x", Number(tip[0])},
-      {"tip_y", Number(tip[1])},
-  });
+  row->extra.insert(row->extra.end(), {{"tip_x", Number(tip[0])}, {"tip_y", Number(tip[1])}});
   return true;
 }
 
@@ -354,58 +256,25 @@ int main(int argc, char** argv) {
   if (a.solver == "ipopt" && a.threads != 1) {
     std::printf("note: ipopt runs on one thread; --threads %d ignored\n", a.threads);
   }
-  std::printf("%s: %s, %s iterations, %s s (%s s/iteration), cost %s, max violation %s, "
-              "max iterate violation %s\n",
-              row.solver.c_str(), row.status.c_str(),
-              row.iterations ? std::to_string(*row.iterations).c_str() : "?",
-              Number(row.time_s).c_str(), Number(row.time_per_iteration_s).c_str(),
-              Number(row.cost).c_str(), Number(row.max_violation).c_str(),
-              Number(row.max_iterate_violation).c_str());
-  if (row.linearize_time_s) {
-    std::printf("%s: time in linearizations %s s, step QPs %s s, retractions %s s\n",
-                row.solver.c_str(), Number(row.linearize_time_s).c_str(),
-                Number(row.step_time_s).c_str(), Number(row.retract_time_s).c_str());
-  }
+  bench::PrintRow(row);
 
   if (!a.json.empty()) {
-    std::FILE* f = std::fopen(a.json.c_str(), "w");
-    if (f == nullptr) {
+    const bench::Fields problem = {
+        {"links", std::to_string(a.links)},
+        {"knots", std::to_string(a.knots)},
+        {"variables", std::to_string(n.variables)},
+        {"equality_rows", std::to_string(n.equality_rows)},
+        {"inequality_rows", std::to_string(n.inequality_rows)},
+        {"components", std::to_string(n.components)},
+        {"manifold_dimension", std::to_string(n.manifold_dimension)},
+        {"cost_rows", std::to_string(n.cost_rows)},
+        {"initial_cost", Number(costs.cost)},
+        {"initial_max_violation", Number(v0)},
+    };
+    if (!bench::WriteJson(a.json, "chain_trajectory", problem, row)) {
       std::fprintf(stderr, "chain_trajectory: cannot write %s\n", a.json.c_str());
       return 1;
     }
-    std::fprintf(f, "{\n  \"benchmark\": \"chain_trajectory\",\n  \"problem\": {\n");
-    std::fprintf(f,
-                 "    \"links\": %d,\n    \"knots\": %d,\n    \"variables\": %ld,\n"
-                 "    \"equality_rows\": %ld,\n    \"inequality_rows\": %ld,\n"
-                 "    \"components\": %ld,\n    \"manifold_dimension\": %ld,\n"
-                 "    \"cost_rows\": %ld,\n    \"initial_cost\": %s,\n"
-                 "    \"initial_max_violation\": %s\n  },\n",
-                 a.links, a.knots, n.variables, n.equality_rows, n.inequality_rows, n.components,
-                 n.manifold_dimension, n.cost_rows, Number(costs.cost).c_str(),
-                 Number(v0).c_str());
-    std::fprintf(f, "  \"results\": [\n    {\n");
-    std::vector<std::pair<std::string, std::string>> fields = {
-        {"solver", Quote(row.solver)},
-        {"threads", std::to_string(row.threads)},
-        {"status", Quote(row.status)},
-        {"converged", row.converged ? "true" : "false"},
-        {"iterations", row.iterations ? std::to_string(*row.iterations) : "null"},
-        {"time_s", Number(row.time_s)},
-        {"time_per_iteration_s", Number(row.time_per_iteration_s)},
-        {"linearize_time_s", Number(row.linearize_time_s)},
-        {"step_time_s", Number(row.step_time_s)},
-        {"retract_time_s", Number(row.retract_time_s)},
-        {"cost", Number(row.cost)},
-        {"max_violation", Number(row.max_violation)},
-        {"max_iterate_violation", Number(row.max_iterate_violation)},
-    };
-    fields.insert(fields.end(), row.extra.begin(), row.extra.end());
-    for (std::size_t i = 0; i < fields.size(); ++i) {
-      std::fprintf(f, "      %s: %s%s\n", Quote(fields[i].first).c_str(),
-                   fields[i].second.c_str(), i + 1 < fields.size() ? "," : "");
-    }
-    std::fprintf(f, "    }\n  ]\n}\n");
-    std::fclose(f);
   }
   return row.converged ? 0 : 1;
 }

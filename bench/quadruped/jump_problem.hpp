@@ -217,6 +217,16 @@ struct Jump {
   std::vector<Knot> knots;
   std::array<cmc::Variable<1>, 4> dt;
   std::array<int, 4> first_step{};  // the first step of each phase
+  // Per factor id, the reference's tolerance of a constraint (quadruped-spec.md sections 2 and
+  // 3.1: 1e-2 for the equalities, 1e-3 for the zero-moment rows and the clearances, 0.1 for the
+  // joint limits, friction cones and time-step bounds); 1 for costs. What the baselines divide
+  // constraints by, and what the paper's scaled violations use.
+  std::vector<double> tolerances;
+  void SetTolerance(cmc::FactorId id, double tol) {
+    if (tolerances.size() <= static_cast<std::size_t>(id.id))
+      tolerances.resize(static_cast<std::size_t>(id.id) + 1, 1e-2);
+    tolerances[static_cast<std::size_t>(id.id)] = tol;
+  }
 };
 
 struct JumpCounts {
@@ -324,6 +334,7 @@ inline bool BuildJump(const Robot& robot, const JumpOptions& o, Jump* jump, std:
   const int b1 = jump->first_step[1], b2 = jump->first_step[2], b3 = jump->first_step[3];
   cmc::Problem& P = jump->problem;
   jump->knots.assign(static_cast<std::size_t>(K), Knot{});
+  jump->tolerances.clear();
 
   // Rest poses of the nominal stance, for the initial values.
   std::vector<Pose<double>> rest(13);
@@ -410,7 +421,8 @@ inline bool BuildJump(const Robot& robot, const JumpOptions& o, Jump* jump, std:
         if (kn.is_leaving(leg)) {
           P.AddEquality(Value<6>{}, kn.F_contact[l]);
         } else {
-          P.AddEquality(ContactZeroMoment{robot.contact_in_com}, kn.F_contact[l]);
+          jump->SetTolerance(
+              P.AddEquality(ContactZeroMoment{robot.contact_in_com}, kn.F_contact[l]), 1e-3);
         }
       } else {
         P.AddEquality(NewtonEuler<1>{robot.links[link]}, kn.T[link], kn.V[link], kn.A[link],
@@ -439,28 +451,40 @@ inline bool BuildJump(const Robot& robot, const JumpOptions& o, Jump* jump, std:
       } else {
         lo = -0.76, hi = M_PI;
       }
-      P.AddBounds(kn.q[static_cast<std::size_t>(j)], cmc::Vector<1>(lo), cmc::Vector<1>(hi));
+      jump->SetTolerance(
+          P.AddBounds(kn.q[static_cast<std::size_t>(j)], cmc::Vector<1>(lo), cmc::Vector<1>(hi)),
+          0.1);
     }
     const Eigen::Vector3d body_front(0.44, 0.0, -0.095), body_back(-0.44, 0.0, -0.095);
-    P.AddInequality(Clearance{body_front, o.hurdle}, kn.T[0]);
-    P.AddInequality(Clearance{body_back, o.hurdle}, kn.T[0]);
+    jump->SetTolerance(P.AddInequality(Clearance{body_front, o.hurdle}, kn.T[0]), 1e-3);
+    jump->SetTolerance(P.AddInequality(Clearance{body_back, o.hurdle}, kn.T[0]), 1e-3);
     for (int leg = 0; leg < 4; ++leg) {
       const std::size_t upper = static_cast<std::size_t>(robot.upper_joint(leg) + 1);
       const std::size_t lower = static_cast<std::size_t>(robot.lower_link(leg));
-      P.AddInequality(Clearance{Eigen::Vector3d(-0.125, 0.0, 0.0), o.hurdle}, kn.T[upper]);
+      jump->SetTolerance(
+          P.AddInequality(Clearance{Eigen::Vector3d(-0.125, 0.0, 0.0), o.hurdle}, kn.T[upper]),
+          1e-3);
       if (!kn.in_contact(leg))
-        P.AddInequality(Clearance{robot.contact_in_com, o.hurdle}, kn.T[lower]);
+        jump->SetTolerance(
+            P.AddInequality(Clearance{robot.contact_in_com, o.hurdle}, kn.T[lower]), 1e-3);
       else if (!kn.is_leaving(leg))
-        P.AddInequality(FrictionCone{o.friction}, kn.lambda[static_cast<std::size_t>(leg)]);
+        jump->SetTolerance(
+            P.AddInequality(FrictionCone{o.friction}, kn.lambda[static_cast<std::size_t>(leg)]),
+            0.1);
     }
   }
   for (int p = 0; p < 4; ++p) {
     const std::size_t s = static_cast<std::size_t>(p);
     jump->dt[s] = P.AddVariable<1>(cmc::Vector<1>(o.dt[s]));
-    P.AddBounds(jump->dt[s], cmc::Vector<1>(o.dt_min[s]),
-                cmc::Vector<1>(std::numeric_limits<double>::infinity()));
+    jump->SetTolerance(P.AddBounds(jump->dt[s], cmc::Vector<1>(o.dt_min[s]),
+                                   cmc::Vector<1>(std::numeric_limits<double>::infinity())),
+                       0.1);
   }
   AddJumpCosts(robot, o, rest[0], jump);
+  jump->tolerances.resize(static_cast<std::size_t>(P.num_factors()), 1e-2);
+  for (int id = 0; id < P.num_factors(); ++id)
+    if (P.factor(id).kind == cmc::FactorKind::kCost)
+      jump->tolerances[static_cast<std::size_t>(id)] = 1.0;
   if (!P.IsValid(why)) return false;
   if (!P.Finalize()) {
     if (why != nullptr) *why = "Finalize failed";
@@ -488,10 +512,13 @@ struct GuessReport {
 /// from constant world accelerations (take-off, rear-leg push, flight), the landing knots
 /// lowered onto the shifted footholds, joint angles warm-started from the previous knot and
 /// interpolated to zero for the swing legs, every link's pose, twist and acceleration by the
-/// screw model, the weight shared among the contact feet; then each knot's component
-/// projected onto its constraint set (ComponentProjection::Project: the nearest feasible
-/// point). The knots are consistent on their own, not with each other: the collocation costs
-/// are what the solve lowers.
+/// screw model, the weight shared among the contact feet; then each knot's component moved
+/// onto its constraint set by cmc's projection, stopped at its first feasible iterate
+/// (ComponentProjection::FeasiblePoint). The nearest feasible point is not needed here and can
+/// be far along the curved set: on the push-off knots the guess is 20 (scaled) units from the
+/// set, and Project takes 4.7x the iterations for a guess of the same cost. The knots are
+/// consistent on their own, not with each other: the collocation costs are what the solve
+/// lowers.
 inline GuessReport InitialGuess(const Robot& robot, const JumpOptions& o, const Jump& jump,
                                 Eigen::VectorXd* x,
                                 const cmc::sparse::ComponentProjection& projection =
@@ -615,7 +642,7 @@ inline GuessReport InitialGuess(const Robot& robot, const JumpOptions& o, const 
     P.GatherComponent(c, inv_scale, &ws.project_inv_scale);
     P.GatherComponent(c, *x, &z);
     z.array() /= ws.project_inv_scale.array();  // the scaled point s (.) z, s = 1 / inv_scale
-    report.knots[s] = projection.Project(P, c, z, &y, &ws);
+    report.knots[s] = projection.FeasiblePoint(P, c, z, &y, &ws);
     if (report.knots[s].ok()) {
       y.array() *= ws.project_inv_scale.array();
       P.ScatterComponent(c, y, x);

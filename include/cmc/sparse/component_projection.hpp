@@ -66,6 +66,7 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
+#include <Eigen/Eigenvalues>
 #include <Eigen/QR>
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
@@ -130,7 +131,7 @@ class ComponentProjection {
     friend class ComponentProjection;
     ComponentFrame frames[2];
     Eigen::VectorXd d_part, d_p, d, r, w0, u, b_all, lambda, q, nu, trial, step;
-    Eigen::VectorXd nu_prev, lambda_prev;
+    Eigen::VectorXd nu_prev, lambda_prev, best;
     Eigen::MatrixXd G;
     Eigen::VectorXd b;
     FlagList<Dynamic> working, ldp_active;
@@ -142,6 +143,7 @@ class ComponentProjection {
     Eigen::MatrixXd rows_s, W, CB, curv_basis;
     Eigen::VectorXd w0_s;
     Eigen::LLT<Eigen::MatrixXd> llt;
+    Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen;
     // Differenced Jacobians along the columns of curv_basis (values over the fixed pattern).
     std::vector<double> dj_h, dj_g;
     Eigen::VectorXd curv_at;
@@ -204,6 +206,19 @@ class ComponentProjection {
                  ws != nullptr ? ws : &local);
   }
 
+  /// y = a feasible point of component c near z: Project's iteration, stopped at its first
+  /// feasible iterate (kInexact, or kSuccess when that iterate is already the projection). For
+  /// starting points, where any nearby feasible point serves and the nearest one can be a long
+  /// way along a curved set.
+  RetractionResult FeasiblePoint(const Problem& problem, int c,
+                                 const Eigen::Ref<const Eigen::VectorXd>& z, Eigen::VectorXd* y,
+                                 Workspace* ws = nullptr) const {
+    Workspace local;
+    const Eigen::VectorXd zv = z;
+    return Solve(problem, c, zv, zv, nullptr, options_.max_project_iterations, y,
+                 ws != nullptr ? ws : &local, /*until_feasible=*/true);
+  }
+
  private:
   enum class Restoration { kMoved, kStuck, kStationary, kEvaluationFailed };
 
@@ -224,6 +239,7 @@ class ComponentProjection {
   static constexpr double kMaxLm = 1e20;
   static constexpr double kSlowGaussNewton = 0.05;
   static constexpr double kCurvatureRefresh = 1e-2;
+  static constexpr double kMinModifiedEigenvalue = 1e-2;
 
   // Differenced Jacobians of every row along the columns of F's B, at F's point (values over
   // the fixed pattern): what C B needs for any multipliers.
@@ -297,12 +313,27 @@ class ComponentProjection {
     ws->W.diagonal().array() += 1.0;
     if (!ws->W.allFinite() || nt == 0) return false;
     ws->llt.compute(ws->W);
+    if (ws->llt.info() == Eigen::Success) return true;
+    // W is indefinite where z is farther from the set than the set's radius of curvature (past
+    // a focal point, the distance is concave along the set). Gauss-Newton (W = I) then steps
+    // far beyond where the linearization holds and the line search cuts it to a sliver every
+    // iteration (a 24-link knot crawled 500 iterations at step fractions of 2e-4). Eigenvalue
+    // modification instead: |lambda|, floored, keeps the curvature's length scale in every
+    // direction (Nocedal and Wright, section 3.4).
+    ws->eigen.compute(ws->W);
+    if (ws->eigen.info() != Eigen::Success) return false;
+    const Eigen::VectorXd lam =
+        ws->eigen.eigenvalues().cwiseAbs().cwiseMax(kMinModifiedEigenvalue);
+    ws->W.noalias() = ws->eigen.eigenvectors() * lam.asDiagonal() *
+                      ws->eigen.eigenvectors().transpose();
+    ws->llt.compute(ws->W);
     return ws->llt.info() == Eigen::Success;
   }
 
   RetractionResult Solve(const Problem& problem, int c, const Eigen::VectorXd& z,
                          const Eigen::VectorXd& start, const ComponentFrame* cached,
-                         int max_iterations, Eigen::VectorXd* y_out, Workspace* ws) const {
+                         int max_iterations, Eigen::VectorXd* y_out, Workspace* ws,
+                         bool until_feasible = false) const {
     const Tolerances& tol = options_.tolerances;
     RetractionResult result;
     result.violation = std::numeric_limits<double>::infinity();
@@ -378,6 +409,21 @@ class ComponentProjection {
       result.status = RetractionStatus::kInexact;
       return result;
     };
+    // The feasible iterate nearest to z so far. A solve that ends without the stationarity
+    // test (a stall, the cap, a failed restoration) after passing through the feasible set
+    // returns it as kInexact: near a curved set the iteration can alternate between feasible
+    // points and slightly infeasible ones (steps that slide along the set and restorations),
+    // and ending at an infeasible one would throw a usable point away.
+    double best_distance = std::numeric_limits<double>::infinity();
+    double best_violation = 0.0;
+    const auto best_or = [&](RetractionResult failed) {
+      if (!std::isfinite(best_distance) || failed.status == RetractionStatus::kEvaluationFailed)
+        return failed;
+      *y_out = ws->best;
+      failed.status = RetractionStatus::kInexact;
+      failed.violation = best_violation;
+      return failed;
+    };
 
     for (int it = 0; it < max_iterations; ++it) {
       result.iterations = it + 1;
@@ -385,11 +431,19 @@ class ComponentProjection {
       const double viol = internal::Violation(F->eval.h, F->eval.g);
       result.violation = viol;
       const bool feasible = viol <= tol.feasibility;
+      if (feasible) {
+        const double distance = (z - F->y).squaredNorm();
+        if (distance < best_distance) {
+          best_distance = distance;
+          best_violation = viol;
+          ws->best = F->y;
+        }
+      }
       if (restoring &&
           (feasible || internal::Theta(F->eval.h, F->eval.g) <= kLeaveRestoration * theta_entry))
         restoring = false;
       if (restoring) {
-        if (!restore()) return result;
+        if (!restore()) return best_or(result);
         continue;
       }
       if (F->status == FrameStatus::kEqualityRankDeficient) {
@@ -397,9 +451,10 @@ class ComponentProjection {
           result.status = RetractionStatus::kRankDeficient;
           return result;
         }
-        if (!restore()) return result;
+        if (!restore()) return best_or(result);
         continue;
       }
+      if (feasible && until_feasible) return inexact();
       const Eigen::MatrixXd& B = F->basis;
       const int nt = static_cast<int>(B.cols());
       // Normal step: min-norm solution of J_h d = -h.
@@ -484,13 +539,13 @@ class ComponentProjection {
         ws->working.setConstant(ng, false);
         ws->lambda.setZero(ng);
         if (feasible) return inexact();
-        if (!restore()) return result;
+        if (!restore()) return best_or(result);
         continue;
       }
       const double dnorm = ws->d.norm();
 #ifdef CMC_SPARSE_TRACE
-      std::fprintf(stderr, "it %d viol %.3g |d| %.3g |d_p| %.3g solved %d rows %d\n", it, viol,
-                   dnorm, ws->d_p.norm(), int(solved), int(ws->rows.size()));
+      std::fprintf(stderr, "it %d viol %.3g |d| %.3g |d_p| %.3g solved %d rows %d curved %d\n", it, viol,
+                   dnorm, ws->d_p.norm(), int(solved), int(ws->rows.size()), int(curved));
 #endif
       if (feasible && solved &&
           dnorm <= options_.step_tolerance * (1.0 + F->y.norm() + ws->r.norm())) {
@@ -571,9 +626,16 @@ class ComponentProjection {
         std::fprintf(stderr, "  line search failed: dphi %.3g armijo %.3g\n", dphi, armijo);
 #endif
         if (feasible) return inexact();
-        if (!restore()) return result;
+        if (!restore()) return best_or(result);
         continue;
       }
+#ifdef CMC_SPARSE_TRACE
+      {
+        double vh = F->eval.h.size() ? F->eval.h.cwiseAbs().maxCoeff() : 0.0, vg = 0.0; int ig = -1;
+        for (int i = 0; i < ng; ++i) if (-F->eval.g[i] > vg) { vg = -F->eval.g[i]; ig = i; }
+        std::fprintf(stderr, "  alpha %.3g rho %.3g dphi %.3g armijo %.3g vh %.3g vg %.3g (row %d, working %d lambda %.3g) dist %.6g\n", alpha, rho, dphi, armijo, vh, vg, ig, ig>=0?int(ws->working[ig]):-1, ig>=0?ws->lambda[ig]:0.0, ws->r.norm());
+      }
+#endif
       if (!feasible) {
         const double l1_t = internal::L1(T.eval.h, T.eval.g);
         slow = l1_t > kSlowSqp * l1_0 ? slow + 1 : 0;
@@ -600,7 +662,7 @@ class ComponentProjection {
     result.violation = internal::Violation(F->eval.h, F->eval.g);
     if (result.violation <= tol.feasibility) return inexact();
     result.status = RetractionStatus::kNotConverged;
-    return result;
+    return best_or(result);
   }
 
   // The step QP in tangent coordinates: u = argmin |u - w0|^2 s.t. G u >= b_all - J_g d_p

@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""The paper's Table I on this machine: the Vision 60 jump over the hurdle solved by CMC-Opt
+(cmc), the paper's baselines built on cmc's LM (penalty, augl, sqp, cmopt) and IPOPT, one
+after the other from the same per-knot feasible guess.
+
+One Markdown row per method: the dimension it searches (the reference's variable count for
+the ambient methods, the manifold dimension for cmc, the equality manifold's for CM-Opt),
+status, iterations, time, the final equality and inequality violations in SI units (largest
+row) and over the tolerances (the paper's measure: 2-norms of the rows divided by their
+tolerances), the largest violation over the iterates, and the cost. Then the paper's rows.
+
+    python3 bench/quadruped/table.py --max-time 900
+    python3 bench/quadruped/table.py --solvers cmc,ipopt --threads 2 --trajectory jump.csv
+
+Each method runs alone (nothing else should run meanwhile); the JSON documents are kept in
+--out (default: a temporary directory). --trajectory writes cmc's trajectory (CSV) for
+bench/quadruped/plot_jump.py.
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+ALL = "cmc,penalty,augl,sqp,cmopt,ipopt"
+NAMES = {"cmc": "CMC-Opt (cmc)", "penalty": "Penalty", "augl": "Augmented Lagrangian",
+         "sqp": "SQP", "cmopt": "CM-Opt", "ipopt": "IPOPT"}
+# Table I of the paper (cmc-opt.tex): dimension, time (s), violation (tolerance-scaled), cost.
+PAPER = [("Penalty", "32194", "1.2e2", "1.3e1", "2.7e5"),
+         ("Augmented Lagrangian", "32194", "5.9e1", "7.7", "3.1e4"),
+         ("SQP", "32194", "8.4e1", "1.0e-1", "1.3e6"),
+         ("CM-Opt", "2260", "8.1e1", "4.2e-1", "7.0e5"),
+         ("CMC-Opt", "2260", "6.3e2", "0", "709.78")]
+
+
+def fmt(v, spec=".3g"):
+    return "-" if v is None else format(v, spec)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--binary", default="build/bench/quadruped/quadruped_jump")
+    ap.add_argument("--solvers", default=ALL, help="(default %(default)s)")
+    ap.add_argument("--threads", type=int, default=1, help="cmc's and its baselines' LM")
+    ap.add_argument("--max-iter", type=int, default=1000, help="cmc's LM and IPOPT")
+    ap.add_argument("--max-time", type=float, default=1800.0, help="per method, seconds")
+    ap.add_argument("--out", help="directory for the JSON documents (default: temporary)")
+    ap.add_argument("--trajectory", help="write cmc's trajectory here (CSV)")
+    args = ap.parse_args()
+    if not os.path.exists(args.binary):
+        sys.exit(f"table.py: {args.binary} not found (build the quadruped_jump target)")
+
+    print("| method | dimension | status | iterations | time_s | equality violation (SI) | "
+          "inequality violation (SI) | equality / tol | inequality / tol | "
+          "max iterate violation | cost |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        work = args.out or tmp
+        os.makedirs(work, exist_ok=True)
+        for solver in args.solvers.split(","):
+            out = os.path.join(work, f"jump_{solver}.json")
+            cmd = [args.binary, "--solver", solver, "--threads", str(args.threads),
+                   "--max-iter", str(args.max_iter), "--max-cpu-time", str(args.max_time),
+                   "--json", out]
+            if solver == "cmc" and args.trajectory:
+                cmd += ["--trajectory", args.trajectory]
+            proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            if proc.returncode == 2 or not os.path.exists(out):
+                sys.stderr.write(f"table.py: {' '.join(cmd)} failed:\n{proc.stderr}")
+                continue
+            with open(out) as f:
+                doc = json.load(f)
+            p, r = doc["problem"], doc["results"][0]
+            dim = {"cmc": p["manifold_dimension"],
+                   "cmopt": p["variables"] - p["equality_rows"]}.get(solver, p["variables"])
+            print(f"| {NAMES[solver]} | {dim} | {r['status']} | {r['iterations']} | "
+                  f"{fmt(r['time_s'])} | {fmt(r['equality_violation'])} | "
+                  f"{fmt(r['inequality_violation'])} | {fmt(r['equality_violation_scaled'])} | "
+                  f"{fmt(r['inequality_violation_scaled'])} | "
+                  f"{fmt(r['max_iterate_violation'])} | {fmt(r['cost'], '.6g')} |", flush=True)
+    print()
+    print("The paper's Table I (machine not stated; violation tolerance-scaled, 0 below 1e-8):")
+    print()
+    print("| method | dimension | time_s | violation / tol | cost |")
+    print("|---|---|---|---|---|")
+    for row in PAPER:
+        print("| " + " | ".join(row) + " |")
+
+
+if __name__ == "__main__":
+    main()
