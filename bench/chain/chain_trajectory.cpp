@@ -58,32 +58,14 @@ bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::strin
   s.max_cpu_time = a.max_cpu_time;
   const chain::IpoptRun run =
       chain::SolveWithIpopt(c.problem, &c.hessians, c.problem.initial_point(), s);
-  row->solver = "ipopt";
-  row->threads = 1;  // IPOPT 3.11 with sequential MUMPS: one thread whatever --threads says
-  row->status = run.status;
-  row->converged = run.success;
-  row->iterations = run.iterations;
-  row->time_s = run.time_s;
-  row->time_per_iteration_s = run.time_s / std::max(run.iterations, 1);
-  row->cost = run.cost;
-  row->max_violation = run.max_violation;
-  row->max_iterate_violation = run.max_iterate_violation;
+  bench::IpoptRow(run, c.problem, {}, s.tol, row);
   const Eigen::Vector2d tip = chain::TipPosition(c, run.x, c.options.knots - 1);
-  row->extra = bench::ViolationFields(bench::KindViolations(c.problem, {}, run.x));
   row->extra.insert(row->extra.end(), {
-      {"cpu_time_s", Number(run.cpu_time_s)},
-      {"max_iterate_inf_pr", Number(run.max_iterate_inf_pr)},
-      {"checked_iterates", std::to_string(run.checked_iterates)},
-      {"restoration_iterations", std::to_string(run.restoration_iterations)},
-      {"hessian", Quote(run.difference_hessian_factors == 0 ? "exact (nested AD per factor)"
-                                                            : "exact AD + differences")},
-      {"difference_hessian_factors", std::to_string(run.difference_hessian_factors)},
       {"jacobian_nonzeros", std::to_string(run.jacobian_nonzeros)},
       {"hessian_nonzeros", std::to_string(run.hessian_nonzeros)},
       {"tip_x", Number(tip[0])},
       {"tip_y", Number(tip[1])},
       {"linear_solver", Quote(s.linear_solver)},
-      {"tol", Number(s.tol)},
   });
   return true;
 }

@@ -107,9 +107,10 @@ void RunSparse(const char* name, const Solver& solver, const cmc::Problem& probl
       solver.Solve(problem, x, [&](const cmc::IterationSummary& it, const Eigen::VectorXd& xi) {
         worst = std::max(worst, problem.MaxViolation(xi));
         if (print_level > 0) {
-          std::printf("%4d  cost %.9e  |grad| %.3e  step %.3e  damping %.2e  active %d  %.3f s\n",
+          std::printf("%4d  cost %.9e  |grad| %.3e  step %.3e  damping %.2e  active %d  "
+                      "retraction iterations %d  %.3f s\n",
                       it.iteration, it.cost, it.gradient_norm, it.step_norm, it.step_size,
-                      it.num_active, it.time_s);
+                      it.num_active, it.retraction_iterations, it.time_s);
           std::fflush(stdout);
         }
       });
@@ -134,6 +135,36 @@ void RunSparse(const char* name, const Solver& solver, const cmc::Problem& probl
                      {"active_inequalities", std::to_string(s.active_set.size())},
                      {"tangent_dimension", std::to_string(s.tangent_dimension)},
                      {"message", Quote(s.message)}});
+}
+
+/// The row of an IPOPT run (bench/chain/ipopt_adapter.hpp's IpoptRun; a template so that this
+/// header needs no IPOPT): one thread (IPOPT 3.11 with sequential MUMPS), its own status.
+template <class IpoptRun>
+void IpoptRow(const IpoptRun& run, const cmc::Problem& problem,
+              const std::vector<double>& tolerances, double tol, ResultRow* row) {
+  row->solver = "ipopt";
+  row->threads = 1;
+  row->status = run.status;
+  row->converged = run.success;
+  row->iterations = run.iterations;
+  row->time_s = run.time_s;
+  row->time_per_iteration_s = run.time_s / std::max(run.iterations, 1);
+  row->cost = run.cost;
+  row->max_violation = run.max_violation;
+  row->max_iterate_violation = run.max_iterate_violation;
+  row->extra = ViolationFields(KindViolations(problem, tolerances, run.x));
+  row->extra.insert(
+      row->extra.end(),
+      {{"cpu_time_s", Number(run.cpu_time_s)},
+       {"max_iterate_inf_pr", Number(run.max_iterate_inf_pr)},
+       {"checked_iterates", std::to_string(run.checked_iterates)},
+       {"restoration_iterations", std::to_string(run.restoration_iterations)},
+       {"hessian", Quote(run.difference_hessian_factors == 0
+                             ? "exact (nested AD per factor)"
+                             : "exact AD where registered, central differences of the AD "
+                               "Jacobian elsewhere")},
+       {"difference_hessian_factors", std::to_string(run.difference_hessian_factors)},
+       {"tol", Number(tol)}});
 }
 
 /// The one-line result a benchmark prints.

@@ -53,7 +53,7 @@ def main():
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("trajectory")
     ap.add_argument("--out-dir", default=".")
-    ap.add_argument("--every", type=int, default=5, help="knots between stick figures")
+    ap.add_argument("--every", type=int, default=7, help="knots between stick figures")
     ap.add_argument("--no-gif", action="store_true")
     args = ap.parse_args()
     try:
@@ -92,13 +92,13 @@ def main():
 
     # Joint torques and vertical contact forces over time, phases shaded.
     t = [r["time"] for r in rows]
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     names = ["hip", "upper", "lower"]
     for j in range(12):
         a1.plot(t, [r[f"tau{j}"] for r in rows], lw=1,
                 label=f"{names[j // 4]} {LEGS[j % 4]}", color=plt.get_cmap("tab20")(j))
     a1.set_ylabel("joint torque [N m]")
-    a1.legend(ncol=6, fontsize=7, loc="upper right")
+    a1.legend(ncol=6, fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.08))
     for leg in LEGS:
         a2.plot(t, [r[f"{leg}_fz"] for r in rows], lw=1.2, label=f"{leg} vertical")
         a2.plot(t, [math.hypot(r[f"{leg}_fx"], r[f"{leg}_fy"]) for r in rows], lw=0.8, ls=":",
@@ -113,8 +113,9 @@ def main():
                 ph = int(rows[start]["phase"])
                 ax.axvspan(t[start], t[min(i, len(rows) - 1)], color=f"C{ph}", alpha=0.08)
                 if ax is a1:
-                    ax.text((t[start] + t[min(i, len(rows) - 1)]) / 2, ax.get_ylim()[1] * 0.9,
-                            PHASES[ph], ha="center", fontsize=8)
+                    ax.text((t[start] + t[min(i, len(rows) - 1)]) / 2, 1.01, PHASES[ph],
+                            ha="center", va="bottom", fontsize=8,
+                            transform=ax.get_xaxis_transform())
                 start = i
     fig.tight_layout()
     fig.savefig(os.path.join(args.out_dir, "jump_forces.png"), dpi=130)

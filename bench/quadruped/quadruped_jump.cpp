@@ -17,6 +17,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include <cmc/sparse/baselines.hpp>
@@ -117,25 +118,8 @@ bool SolveIpopt(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, 
   const chain::FactorHessians none;
   const chain::IpoptRun run = chain::SolveWithIpopt(jump.problem, &none, *x, s);
   *x = run.x;
-  row->solver = "ipopt";
-  row->threads = 1;
-  row->status = run.status;
-  row->converged = run.success;
-  row->iterations = run.iterations;
-  row->time_s = run.time_s;
-  row->time_per_iteration_s = run.time_s / std::max(run.iterations, 1);
-  row->cost = run.cost;
-  row->max_violation = run.max_violation;
-  row->max_iterate_violation = run.max_iterate_violation;
-  row->extra = bench::ViolationFields(bench::KindViolations(jump.problem, jump.tolerances, run.x));
-  row->extra.insert(row->extra.end(),
-                    {{"cpu_time_s", Number(run.cpu_time_s)},
-                     {"restoration_iterations", std::to_string(run.restoration_iterations)},
-                     {"hessian", Quote(run.difference_hessian_factors == 0
-                                           ? "exact (nested AD per factor)"
-                                           : "central differences of AD Jacobians")},
-                     {"difference_hessian_factors", std::to_string(run.difference_hessian_factors)},
-                     {"tol", Number(s.tol)}});
+  bench::IpoptRow(run, jump.problem, jump.tolerances, s.tol, row);
+  row->extra.insert(row->extra.end(), {{"linear_solver", Quote(s.linear_solver)}});
   return true;
 }
 
@@ -154,42 +138,29 @@ bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, Re
   return true;
 }
 // The paper's baselines with the reference's settings and its tolerances (constraints are
-// divided by them, quadruped-spec section 4).
-bool SolvePenalty(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x,
-                  ResultRow* row, std::string*) {
-  cmc::sparse::PenaltyMethod m;
-  Configure(a, &m.lm);
+// divided by them, quadruped-spec section 4). The SQP has no inner LM: one thread.
+template <class Method, const char* kName>
+bool SolveBaseline(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x,
+                   ResultRow* row, std::string*) {
+  Method m;
+  int threads = 1;
+  if constexpr (!std::is_same_v<Method, cmc::sparse::Sqp>) {
+    Configure(a, &m.lm);
+    threads = a.threads;
+  }
   m.tolerances = jump.tolerances;
-  bench::RunSparse("penalty", m, jump.problem, jump.tolerances, x, a.print_level, a.threads, row);
+  bench::RunSparse(kName, m, jump.problem, jump.tolerances, x, a.print_level, threads, row);
   return true;
 }
-bool SolveAugl(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, ResultRow* row,
-               std::string*) {
-  cmc::sparse::AugmentedLagrangian m;
-  Configure(a, &m.lm);
-  m.tolerances = jump.tolerances;
-  bench::RunSparse("augl", m, jump.problem, jump.tolerances, x, a.print_level, a.threads, row);
-  return true;
-}
-bool SolveSqp(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, ResultRow* row,
-              std::string*) {
-  cmc::sparse::Sqp m;
-  m.tolerances = jump.tolerances;
-  bench::RunSparse("sqp", m, jump.problem, jump.tolerances, x, a.print_level, 1, row);
-  return true;
-}
-bool SolveCmOpt(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, ResultRow* row,
-                std::string*) {
-  cmc::sparse::CmOpt m;
-  Configure(a, &m.lm);
-  m.tolerances = jump.tolerances;
-  bench::RunSparse("cmopt", m, jump.problem, jump.tolerances, x, a.print_level, a.threads, row);
-  return true;
-}
+constexpr char kPenalty[] = "penalty", kAugl[] = "augl", kSqp[] = "sqp", kCmOpt[] = "cmopt";
 
 const std::pair<const char*, SolveFn> kSolvers[] = {
-    {"cmc", SolveCmc},   {"penalty", SolvePenalty}, {"augl", SolveAugl},
-    {"sqp", SolveSqp},   {"cmopt", SolveCmOpt},     {"ipopt", SolveIpopt}};
+    {"cmc", SolveCmc},
+    {kPenalty, SolveBaseline<cmc::sparse::PenaltyMethod, kPenalty>},
+    {kAugl, SolveBaseline<cmc::sparse::AugmentedLagrangian, kAugl>},
+    {kSqp, SolveBaseline<cmc::sparse::Sqp, kSqp>},
+    {kCmOpt, SolveBaseline<cmc::sparse::CmOpt, kCmOpt>},
+    {"ipopt", SolveIpopt}};
 
 void Usage() {
   std::fprintf(stderr,

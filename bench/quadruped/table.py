@@ -4,7 +4,8 @@
 after the other from the same per-knot feasible guess.
 
 One Markdown row per method: the dimension it searches (the reference's variable count for
-the ambient methods, the manifold dimension for cmc, the equality manifold's for CM-Opt),
+the ambient methods, the manifold dimension for cmc, the equality manifold's for CM-Opt;
+cmc runs twice, with its default model and with the Gauss-Newton model alone),
 status, iterations, time, the final equality and inequality violations in SI units (largest
 row) and over the tolerances (the paper's measure: 2-norms of the rows divided by their
 tolerances), the largest violation over the iterates, and the cost. Then the paper's rows.
@@ -13,8 +14,8 @@ tolerances), the largest violation over the iterates, and the cost. Then the pap
     python3 bench/quadruped/table.py --solvers cmc,ipopt --threads 2 --trajectory jump.csv
 
 Each method runs alone (nothing else should run meanwhile); the JSON documents are kept in
---out (default: a temporary directory). --trajectory writes cmc's trajectory (CSV) for
-bench/quadruped/plot_jump.py.
+--out (default: a temporary directory). --trajectory writes the trajectory of cmc with the
+Gauss-Newton model (the lowest cost) as CSV for bench/quadruped/plot_jump.py.
 """
 import argparse
 import json
@@ -23,8 +24,10 @@ import subprocess
 import sys
 import tempfile
 
-ALL = "cmc,penalty,augl,sqp,cmopt,ipopt"
-NAMES = {"cmc": "CMC-Opt (cmc)", "penalty": "Penalty", "augl": "Augmented Lagrangian",
+ALL = "cmc,cmc-gn,penalty,augl,sqp,cmopt,ipopt"
+# cmc-gn: cmc with the Gauss-Newton model alone (--curvature 0), no constraint curvature.
+NAMES = {"cmc": "CMC-Opt (cmc)", "cmc-gn": "CMC-Opt (cmc, Gauss-Newton model)",
+         "penalty": "Penalty", "augl": "Augmented Lagrangian",
          "sqp": "SQP", "cmopt": "CM-Opt", "ipopt": "IPOPT"}
 # Table I of the paper (cmc-opt.tex): dimension, time (s), violation (tolerance-scaled), cost.
 PAPER = [("Penalty", "32194", "1.2e2", "1.3e1", "2.7e5"),
@@ -61,10 +64,12 @@ def main():
         os.makedirs(work, exist_ok=True)
         for solver in args.solvers.split(","):
             out = os.path.join(work, f"jump_{solver}.json")
-            cmd = [args.binary, "--solver", solver, "--threads", str(args.threads),
+            cmd = [args.binary, "--solver", solver.split("-")[0], "--threads", str(args.threads),
                    "--max-iter", str(args.max_iter), "--max-cpu-time", str(args.max_time),
                    "--json", out]
-            if solver == "cmc" and args.trajectory:
+            if solver == "cmc-gn":
+                cmd += ["--curvature", "0"]
+            if solver == "cmc-gn" and args.trajectory:
                 cmd += ["--trajectory", args.trajectory]
             proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             if proc.returncode == 2 or not os.path.exists(out):
@@ -73,7 +78,7 @@ def main():
             with open(out) as f:
                 doc = json.load(f)
             p, r = doc["problem"], doc["results"][0]
-            dim = {"cmc": p["manifold_dimension"],
+            dim = {"cmc": p["manifold_dimension"], "cmc-gn": p["manifold_dimension"],
                    "cmopt": p["variables"] - p["equality_rows"]}.get(solver, p["variables"])
             print(f"| {NAMES[solver]} | {dim} | {r['status']} | {r['iterations']} | "
                   f"{fmt(r['time_s'])} | {fmt(r['equality_violation'])} | "

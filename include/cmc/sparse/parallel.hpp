@@ -9,14 +9,16 @@
 #pragma once
 
 #include <algorithm>
+#include <atomic>
 #include <thread>
 #include <vector>
 
 namespace cmc::sparse {
 
-/// Runs f(0), ..., f(n - 1) on up to `threads` threads (the calling one included); items are
-/// dealt out round-robin, so neighbouring components (often of similar cost) spread evenly.
-/// threads <= 1 runs them in order on the calling thread. f must not throw.
+/// Runs f(0), ..., f(n - 1) on up to `threads` threads (the calling one included). Each thread
+/// takes the next item not yet taken, so a few slow items (a knot whose retraction needs many
+/// more iterations than its neighbours) do not leave the other threads idle, as a fixed deal
+/// would. threads <= 1 runs them in order on the calling thread. f must not throw.
 template <class F>
 void ParallelFor(int n, int threads, F&& f) {
   const int t = std::max(1, std::min(threads, n));
@@ -24,13 +26,16 @@ void ParallelFor(int n, int threads, F&& f) {
     for (int i = 0; i < n; ++i) f(i);
     return;
   }
+  std::atomic<int> next{0};
+  const auto work = [&f, &next, n]() {
+    for (int i = next.fetch_add(1, std::memory_order_relaxed); i < n;
+         i = next.fetch_add(1, std::memory_order_relaxed))
+      f(i);
+  };
   std::vector<std::thread> pool;
   pool.reserve(static_cast<std::size_t>(t - 1));
-  for (int k = 1; k < t; ++k)
-    pool.emplace_back([&f, k, t, n]() {
-      for (int i = k; i < n; i += t) f(i);
-    });
-  for (int i = 0; i < n; i += t) f(i);
+  for (int k = 1; k < t; ++k) pool.emplace_back(work);
+  work();
   for (std::thread& th : pool) th.join();
 }
 

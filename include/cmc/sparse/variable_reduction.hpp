@@ -167,9 +167,13 @@ class VariableReduction {
       // L column k: the other not-yet-pivoted entries over the pivot, in increasing row (the
       // pattern's order depends on the update sequence only, but sorting makes the layout, and
       // so every later sum, independent of it).
-      std::sort(pattern_.begin(), pattern_.end());
-      for (int i : pattern_) {
-        if (step_of_[At(i)] >= 0 || x_[At(i)] == 0.0) continue;
+      // Only the entries that enter L are sorted (the pattern also holds every pivoted row an
+      // update reached: sorting all of it was a tenth of a quadruped solve's time).
+      l_rows_.clear();
+      for (int i : pattern_)
+        if (step_of_[At(i)] < 0 && x_[At(i)] != 0.0) l_rows_.push_back(i);
+      std::sort(l_rows_.begin(), l_rows_.end());
+      for (int i : l_rows_) {
         l_row_.push_back(i);
         l_val_.push_back(x_[At(i)] / diag);
       }
@@ -310,7 +314,7 @@ class VariableReduction {
   // Workspace: one dense column with its non-zero pattern.
   std::vector<double> x_;
   std::vector<char> mark_;
-  std::vector<int> pattern_, heap_;
+  std::vector<int> pattern_, heap_, l_rows_;
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> X_;
 };
 
