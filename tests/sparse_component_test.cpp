@@ -675,6 +675,14 @@ TEST_CASE("sparse retraction: DR(0)[v] = v, and projections from far away") {
     ++ok;
     CHECK(problem.MaxViolationLocal(0, y) <= tol.feasibility);
     if (r.exact()) CHECK(ProjectionOptimality(problem, 0, y, z) <= 1e-8 * (1.0 + z.norm()));
+    // FeasiblePoint runs the same iteration and stops at its first feasible iterate: feasible,
+    // reported as not settled, and no later than Project's end.
+    Eigen::VectorXd yf = Eigen::VectorXd::Constant(9, 7.0);
+    const cmc::RetractionResult rf = sparse.FeasiblePoint(problem, 0, z, &yf, &ws);
+    REQUIRE(rf.ok());
+    CHECK(rf.status == cmc::RetractionStatus::kInexact);
+    CHECK(problem.MaxViolationLocal(0, yf) <= tol.feasibility);
+    CHECK(rf.iterations <= r.iterations);
   }
   CHECK(ok >= 16);
 }

@@ -24,7 +24,7 @@ if(CMC_BUILD_TESTS)
             --json ${CMAKE_CURRENT_BINARY_DIR}/chain_5_10.json)
   # cmc's sparse LM on the smallest chain it converges on today (2 links, 3 knots: 478
   # iterations, 0.07 s, the cost IPOPT reaches); exit code 0 only at CONVERGENCE. The pass
-  # expression also asks every iterate to be feasible to 1e-10.
+  # expression also asks every iterate to be feasible below 1e-9.
   add_test(NAME chain_trajectory_cmc
     COMMAND chain_trajectory --links 2 --knots 3 --solver cmc
             --json ${CMAKE_CURRENT_BINARY_DIR}/chain_2_3.json)

@@ -48,6 +48,12 @@ inline std::string Number(std::optional<double> v) {
 inline std::string Quote(const std::string& s) {
   std::string out = "\"";
   for (char ch : s) {
+    if (static_cast<unsigned char>(ch) < 0x20) {  // control characters: \u00XX
+      char b[8];
+      std::snprintf(b, sizeof b, "\\u%04x", static_cast<unsigned>(static_cast<unsigned char>(ch)));
+      out += b;
+      continue;
+    }
     if (ch == '"' || ch == '\\') out += '\\';
     out += ch;
   }

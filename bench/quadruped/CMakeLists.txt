@@ -24,7 +24,7 @@ cmc_warnings(quadruped_jump)
 
 if(CMC_BUILD_TESTS)
   # The reduced jump (2 + 1 + 2 + 2 steps, 8 knots): the guess, then cmc's solve with every
-  # iterate checked; the pass expression asks every iterate to be feasible to 1e-10.
+  # iterate checked; the pass expression asks every iterate to be feasible below 1e-9.
   add_test(NAME quadruped_jump_reduced
     COMMAND quadruped_jump --steps 2,1,2,2 --solver cmc --max-iter 60
             --json ${CMAKE_CURRENT_BINARY_DIR}/jump_reduced.json)

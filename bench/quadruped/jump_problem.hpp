@@ -223,6 +223,7 @@ struct Jump {
   // constraints by, and what the paper's scaled violations use.
   std::vector<double> tolerances;
   void SetTolerance(cmc::FactorId id, double tol) {
+    if (id.id < 0) return;  // no factor was added (rejected, or bounds that are all infinite)
     if (tolerances.size() <= static_cast<std::size_t>(id.id))
       tolerances.resize(static_cast<std::size_t>(id.id) + 1, 1e-2);
     tolerances[static_cast<std::size_t>(id.id)] = tol;

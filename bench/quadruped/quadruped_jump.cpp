@@ -10,8 +10,7 @@
 // max_violation, max_iterate_violation, equality_violation, inequality_violation (largest row,
 // SI units), equality_violation_scaled, inequality_violation_scaled (the paper's measure:
 // 2-norms of the rows over their tolerances), ...}]}. Exit codes: 0 solved (converged, or a
-// baseline's point feasible to cmc's tolerance), 1 not (or bad arguments), 2 solver not
-// available.
+// baseline's final point feasible to 1e-9), 1 not (or bad arguments, or an infeasible guess).
 #include <chrono>
 #include <cmath>
 #include <cstdio>

@@ -11,7 +11,7 @@ row) and over the tolerances (the paper's measure: 2-norms of the rows divided b
 tolerances), the largest violation over the iterates, and the cost. Then the paper's rows.
 
     python3 bench/quadruped/table.py --max-time 900
-    python3 bench/quadruped/table.py --solvers cmc,ipopt --threads 2 --trajectory jump.csv
+    python3 bench/quadruped/table.py --solvers cmc-gn,ipopt --threads 2 --trajectory jump.csv
 
 Each method runs alone (nothing else should run meanwhile); the JSON documents are kept in
 --out (default: a temporary directory). --trajectory writes the trajectory of cmc with the
@@ -50,7 +50,7 @@ def main():
     ap.add_argument("--max-iter", type=int, default=1000, help="cmc's LM and IPOPT")
     ap.add_argument("--max-time", type=float, default=1800.0, help="per method, seconds")
     ap.add_argument("--out", help="directory for the JSON documents (default: temporary)")
-    ap.add_argument("--trajectory", help="write cmc's trajectory here (CSV)")
+    ap.add_argument("--trajectory", help="write cmc-gn's trajectory here (CSV)")
     args = ap.parse_args()
     if not os.path.exists(args.binary):
         sys.exit(f"table.py: {args.binary} not found (build the quadruped_jump target)")
@@ -71,6 +71,8 @@ def main():
                 cmd += ["--curvature", "0"]
             if solver == "cmc-gn" and args.trajectory:
                 cmd += ["--trajectory", args.trajectory]
+            if os.path.exists(out):
+                os.remove(out)  # never read an earlier run's document
             proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             if proc.returncode == 2 or not os.path.exists(out):
                 sys.stderr.write(f"table.py: {' '.join(cmd)} failed:\n{proc.stderr}")

@@ -48,8 +48,9 @@
 //
 // Statuses (cmc/retraction.hpp): kSuccess only when w is feasible to Tolerances::feasibility
 // AND the step QP, solved and certified at w, moved w by at most step_tolerance (1 + |w| +
-// |z - w|); kInexact when w is feasible but that test did not pass; kRankDeficient when J_h is
-// rank-deficient at a feasible point; kInfeasible when the violation is stationary above the
+// |z - w|); kInexact when w is feasible but that test did not pass (from Project, w may then
+// be the earlier feasible iterate nearest to z; from FeasiblePoint, the first feasible one);
+// kRankDeficient when J_h is rank-deficient at a feasible point; kInfeasible when the violation is stationary above the
 // tolerance; kNotConverged on a stall or the iteration cap; kEvaluationFailed when a factor
 // fails at an iterate that must be used. On every status but kSuccess and kInexact *y is left
 // untouched. Nothing throws.
@@ -203,11 +204,11 @@ class ComponentProjection {
     Workspace local;
     const Eigen::VectorXd zv = z;
     return Solve(problem, c, zv, zv, nullptr, options_.max_project_iterations, y,
-                 ws != nullptr ? ws : &local);
+                 ws != nullptr ? ws : &local, /*keep_best=*/true);
   }
 
   /// y = a feasible point of component c near z: Project's iteration, stopped at its first
-  /// feasible iterate (kInexact, or kSuccess when that iterate is already the projection). For
+  /// feasible iterate (kInexact: no stationarity test is made; a failure as Project's). For
   /// starting points, where any nearby feasible point serves and the nearest one can be a long
   /// way along a curved set.
   RetractionResult FeasiblePoint(const Problem& problem, int c,
@@ -216,7 +217,7 @@ class ComponentProjection {
     Workspace local;
     const Eigen::VectorXd zv = z;
     return Solve(problem, c, zv, zv, nullptr, options_.max_project_iterations, y,
-                 ws != nullptr ? ws : &local, /*until_feasible=*/true);
+                 ws != nullptr ? ws : &local, /*keep_best=*/true, /*until_feasible=*/true);
   }
 
  private:
@@ -274,8 +275,8 @@ class ComponentProjection {
   }
 
   // CB = C B_old for the last multipliers (C = sum nu_i hess h_i + sum lambda_j hess g_j),
-  // W = I - sym(B^T CB B_old^T B), and its Cholesky factor; false when W is not positive
-  // definite (then Gauss-Newton for this iteration).
+  // W = I - sym(B^T CB B_old^T B), eigenvalue-modified where indefinite, and its Cholesky
+  // factor; false when even that fails (then Gauss-Newton for this iteration).
   static bool ReducedHessian(const ComponentFrame& F, Workspace* ws) {
     const int nt = static_cast<int>(F.basis.cols());
     const int k_old = static_cast<int>(ws->curv_basis.cols());
@@ -317,7 +318,7 @@ class ComponentProjection {
     // W is indefinite where z is farther from the set than the set's radius of curvature (past
     // a focal point, the distance is concave along the set). Gauss-Newton (W = I) then steps
     // far beyond where the linearization holds and the line search cuts it to a sliver every
-    // iteration (a 24-link knot crawled 500 iterations at step fractions of 2e-4). Eigenvalue
+    // iteration (a quadruped knot crawled 500 iterations at step fractions of 2e-4). Eigenvalue
     // modification instead: |lambda|, floored, keeps the curvature's length scale in every
     // direction (Nocedal and Wright, section 3.4).
     ws->eigen.compute(ws->W);
@@ -333,7 +334,7 @@ class ComponentProjection {
   RetractionResult Solve(const Problem& problem, int c, const Eigen::VectorXd& z,
                          const Eigen::VectorXd& start, const ComponentFrame* cached,
                          int max_iterations, Eigen::VectorXd* y_out, Workspace* ws,
-                         bool until_feasible = false) const {
+                         bool keep_best = false, bool until_feasible = false) const {
     const Tolerances& tol = options_.tolerances;
     RetractionResult result;
     result.violation = std::numeric_limits<double>::infinity();
@@ -409,11 +410,13 @@ class ComponentProjection {
       result.status = RetractionStatus::kInexact;
       return result;
     };
-    // The feasible iterate nearest to z so far. A solve that ends without the stationarity
-    // test (a stall, the cap, a failed restoration) after passing through the feasible set
-    // returns it as kInexact: near a curved set the iteration can alternate between feasible
-    // points and slightly infeasible ones (steps that slide along the set and restorations),
-    // and ending at an infeasible one would throw a usable point away.
+    // Project only (keep_best): the feasible iterate nearest to z so far. A solve that ends
+    // at an infeasible iterate without the stationarity test (the cap, a failed restoration)
+    // after passing through the feasible set returns it as kInexact: near a curved set the
+    // iteration can alternate between feasible points and slightly infeasible ones (steps
+    // that slide along the set, then restorations), and failing there would throw a usable
+    // point away. Not for Retract: its start is feasible, and a failed retraction must stay a
+    // failure (the driver then shortens the step) rather than leave the component in place.
     double best_distance = std::numeric_limits<double>::infinity();
     double best_violation = 0.0;
     const auto best_or = [&](RetractionResult failed) {
@@ -431,7 +434,7 @@ class ComponentProjection {
       const double viol = internal::Violation(F->eval.h, F->eval.g);
       result.violation = viol;
       const bool feasible = viol <= tol.feasibility;
-      if (feasible) {
+      if (feasible && keep_best) {
         const double distance = (z - F->y).squaredNorm();
         if (distance < best_distance) {
           best_distance = distance;
