@@ -34,7 +34,7 @@ struct ResultRow {
   int threads = 1;
   bool converged = false;
   std::optional<int> iterations;
-  std::optional<double> time_s, time_per_iteration_s, linearize_time_s, step_time_s,
+  std::optional<double> time_s, linearize_time_s, step_time_s,
       retract_time_s, cost, max_violation, max_iterate_violation;
   Fields extra;  // solver- or problem-specific, already formatted as JSON values
 };
@@ -126,7 +126,6 @@ void RunSparse(const char* name, const Solver& solver, const cmc::Problem& probl
   row->converged = s.converged();
   row->iterations = s.iterations;
   row->time_s = s.total_time_s;
-  row->time_per_iteration_s = s.total_time_s / std::max(s.iterations, 1);
   row->linearize_time_s = s.linearize_time_s;
   row->step_time_s = s.step_time_s;
   row->retract_time_s = s.retraction_time_s;
@@ -154,7 +153,6 @@ void IpoptRow(const IpoptRun& run, const cmc::Problem& problem,
   row->converged = run.success;
   row->iterations = run.iterations;
   row->time_s = run.time_s;
-  row->time_per_iteration_s = run.time_s / std::max(run.iterations, 1);
   row->cost = run.cost;
   row->max_violation = run.max_violation;
   row->max_iterate_violation = run.max_iterate_violation;
@@ -173,13 +171,19 @@ void IpoptRow(const IpoptRun& run, const cmc::Problem& problem,
        {"tol", Number(tol)}});
 }
 
+/// time_s over the iterations (at least one), when both are known.
+inline std::optional<double> TimePerIteration(const ResultRow& row) {
+  if (!row.time_s || !row.iterations) return std::nullopt;
+  return *row.time_s / std::max(*row.iterations, 1);
+}
+
 /// The one-line result a benchmark prints.
 inline void PrintRow(const ResultRow& row) {
   std::printf("%s: %s, %s iterations, %s s (%s s/iteration), cost %s, max violation %s, "
               "max iterate violation %s\n",
               row.solver.c_str(), row.status.c_str(),
               row.iterations ? std::to_string(*row.iterations).c_str() : "?",
-              Number(row.time_s).c_str(), Number(row.time_per_iteration_s).c_str(),
+              Number(row.time_s).c_str(), Number(TimePerIteration(row)).c_str(),
               Number(row.cost).c_str(), Number(row.max_violation).c_str(),
               Number(row.max_iterate_violation).c_str());
   if (row.linearize_time_s) {
@@ -210,7 +214,7 @@ inline bool WriteJson(const std::string& path, const std::string& benchmark,
       {"converged", row.converged ? "true" : "false"},
       {"iterations", row.iterations ? std::to_string(*row.iterations) : "null"},
       {"time_s", Number(row.time_s)},
-      {"time_per_iteration_s", Number(row.time_per_iteration_s)},
+      {"time_per_iteration_s", Number(TimePerIteration(row))},
       {"linearize_time_s", Number(row.linearize_time_s)},
       {"step_time_s", Number(row.step_time_s)},
       {"retract_time_s", Number(row.retract_time_s)},

@@ -501,6 +501,11 @@ inline constexpr double kForceScale = 100.0;
 struct GuessReport {
   std::vector<cmc::RetractionResult> knots;
   double max_violation = 0.0;  // over the whole problem at the guess
+  int iterations() const {      // the projections' iterations over all knots
+    int n = 0;
+    for (const cmc::RetractionResult& r : knots) n += r.iterations;
+    return n;
+  }
   bool ok() const {
     for (const cmc::RetractionResult& r : knots)
       if (!r.ok()) return false;
@@ -517,11 +522,12 @@ struct GuessReport {
 /// onto its constraint set by cmc's projection, stopped at its first feasible iterate
 /// (ComponentProjection::FeasiblePoint). The nearest feasible point is not needed here and can
 /// be far along the curved set: on the push-off knots the guess is 20 (scaled) units from the
-/// set, and Project takes 4.7x the iterations for a guess of the same cost. The knots are
+/// set, and Project (nearest = true) takes 4.7x the iterations for a guess of the same cost
+/// (`quadruped_jump --guess feasible|nearest` prints both). The knots are
 /// consistent on their own, not with each other: the collocation costs are what the solve
 /// lowers.
 inline GuessReport InitialGuess(const Robot& robot, const JumpOptions& o, const Jump& jump,
-                                Eigen::VectorXd* x,
+                                Eigen::VectorXd* x, bool nearest = false,
                                 const cmc::sparse::ComponentProjection& projection =
                                     cmc::sparse::ComponentProjection()) {
   const cmc::Problem& P = jump.problem;
@@ -643,7 +649,8 @@ inline GuessReport InitialGuess(const Robot& robot, const JumpOptions& o, const 
     P.GatherComponent(c, inv_scale, &ws.project_inv_scale);
     P.GatherComponent(c, *x, &z);
     z.array() /= ws.project_inv_scale.array();  // the scaled point s (.) z, s = 1 / inv_scale
-    report.knots[s] = projection.FeasiblePoint(P, c, z, &y, &ws);
+    report.knots[s] = nearest ? projection.Project(P, c, z, &y, &ws)
+                              : projection.FeasiblePoint(P, c, z, &y, &ws);
     if (report.knots[s].ok()) {
       y.array() *= ws.project_inv_scale.array();
       P.ScatterComponent(c, y, x);

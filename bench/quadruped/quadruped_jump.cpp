@@ -37,7 +37,7 @@ using bench::Quote;
 using bench::ResultRow;
 
 struct Args {
-  std::string solver = "cmc", json, trajectory, urdf = CMC_VISION60_URDF;
+  std::string solver = "cmc", json, trajectory, urdf = CMC_VISION60_URDF, guess = "feasible";
   int threads = 1, print_level = 0, max_iter = 1000, curvature = 1;
   double max_cpu_time = 3600.0;
   std::array<int, 4> steps{{20, 10, 20, 20}};
@@ -166,7 +166,9 @@ void Usage() {
                "usage: quadruped_jump [--solver cmc|penalty|augl|sqp|cmopt|ipopt] [--threads T]\n"
                "                      [--json FILE] [--trajectory FILE.csv] [--print-level N]\n"
                "                      [--max-iter N] [--max-cpu-time S] [--steps S0,S1,S2,S3]\n"
-               "                      [--curvature 0|1] [--urdf FILE]\n"
+               "                      [--curvature 0|1] [--guess feasible|nearest] [--urdf FILE]\n"
+               "  --guess: each knot's first feasible iterate (default) or its nearest feasible\n"
+               "    point\n"
                "  --curvature: the constraints' curvature in cmc's model (default 1)\n"
                "  --max-iter: cmc's LM and IPOPT (the baselines keep the reference's caps)\n"
                "  --steps: steps per phase (stance, rear push, flight, landing; default\n"
@@ -190,6 +192,7 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--json") a->json = v;
     else if (k == "--trajectory") a->trajectory = v;
     else if (k == "--urdf") a->urdf = v;
+    else if (k == "--guess") a->guess = v, ok = a->guess == "feasible" || a->guess == "nearest";
     else if (k == "--threads") ok = integer(&a->threads) && a->threads >= 1;
     else if (k == "--print-level") ok = integer(&a->print_level);
     else if (k == "--curvature") ok = integer(&a->curvature) && a->curvature <= 1;
@@ -242,7 +245,8 @@ int main(int argc, char** argv) {
   }
   const auto t1 = std::chrono::steady_clock::now();
   Eigen::VectorXd x;
-  const quadruped::GuessReport guess = quadruped::InitialGuess(robot, o, jump, &x);
+  const quadruped::GuessReport guess =
+      quadruped::InitialGuess(robot, o, jump, &x, a.guess == "nearest");
   const auto t2 = std::chrono::steady_clock::now();
   const double build_s = std::chrono::duration<double>(t1 - t0).count();
   const double guess_s = std::chrono::duration<double>(t2 - t1).count();
@@ -253,8 +257,9 @@ int main(int argc, char** argv) {
               "%ld inequality rows, %ld components, manifold dimension %ld; built in %.2f s\n",
               jump.knots.size(), n.variables, n.ambient, n.equality_rows, n.inequality_rows,
               n.components, n.manifold_dimension, build_s);
-  std::printf("initial guess (%.2f s): max violation %.2e, cost %.6g\n", guess_s,
-              guess.max_violation, costs.cost);
+  std::printf("initial guess (%s, %.2f s, %d projection iterations): max violation %.2e, "
+              "cost %.6g\n", a.guess.c_str(), guess_s, guess.iterations(), guess.max_violation,
+              costs.cost);
   if (!guess.ok()) {
     for (std::size_t k = 0; k < guess.knots.size(); ++k)
       if (!guess.knots[k].ok())
@@ -285,7 +290,9 @@ int main(int argc, char** argv) {
         {"manifold_dimension", std::to_string(n.manifold_dimension)},
         {"initial_cost", Number(costs.cost)},
         {"initial_max_violation", Number(guess.max_violation)},
+        {"guess", Quote(a.guess)},
         {"guess_time_s", Number(guess_s)},
+        {"guess_iterations", std::to_string(guess.iterations())},
     };
     if (!bench::WriteJson(a.json, "quadruped_jump", problem, row)) {
       std::fprintf(stderr, "quadruped_jump: cannot write %s\n", a.json.c_str());

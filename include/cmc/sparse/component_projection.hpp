@@ -50,8 +50,8 @@
 // AND the step QP, solved and certified at w, moved w by at most step_tolerance (1 + |w| +
 // |z - w|); kInexact when w is feasible but that test did not pass (from Project, w may then
 // be the earlier feasible iterate nearest to z; from FeasiblePoint, the first feasible one);
-// kRankDeficient when J_h is rank-deficient at a feasible point; kInfeasible when the violation is stationary above the
-// tolerance; kNotConverged on a stall or the iteration cap; kEvaluationFailed when a factor
+// kRankDeficient when J_h is rank-deficient at a feasible point; kInfeasible when the
+// violation is stationary above the tolerance; kNotConverged on a stall or the iteration cap; kEvaluationFailed when a factor
 // fails at an iterate that must be used. On every status but kSuccess and kInexact *y is left
 // untouched. Nothing throws.
 #pragma once
@@ -201,10 +201,7 @@ class ComponentProjection {
   RetractionResult Project(const Problem& problem, int c,
                            const Eigen::Ref<const Eigen::VectorXd>& z, Eigen::VectorXd* y,
                            Workspace* ws = nullptr) const {
-    Workspace local;
-    const Eigen::VectorXd zv = z;
-    return Solve(problem, c, zv, zv, nullptr, options_.max_project_iterations, y,
-                 ws != nullptr ? ws : &local, /*keep_best=*/true);
+    return ProjectFrom(problem, c, z, y, ws, /*until_feasible=*/false);
   }
 
   /// y = a feasible point of component c near z: Project's iteration, stopped at its first
@@ -214,13 +211,20 @@ class ComponentProjection {
   RetractionResult FeasiblePoint(const Problem& problem, int c,
                                  const Eigen::Ref<const Eigen::VectorXd>& z, Eigen::VectorXd* y,
                                  Workspace* ws = nullptr) const {
-    Workspace local;
-    const Eigen::VectorXd zv = z;
-    return Solve(problem, c, zv, zv, nullptr, options_.max_project_iterations, y,
-                 ws != nullptr ? ws : &local, /*keep_best=*/true, /*until_feasible=*/true);
+    return ProjectFrom(problem, c, z, y, ws, /*until_feasible=*/true);
   }
 
  private:
+  // Project and FeasiblePoint: the iteration from z itself, keeping the nearest feasible iterate.
+  RetractionResult ProjectFrom(const Problem& problem, int c,
+                               const Eigen::Ref<const Eigen::VectorXd>& z, Eigen::VectorXd* y,
+                               Workspace* ws, bool until_feasible) const {
+    Workspace local;
+    const Eigen::VectorXd zv = z;
+    return Solve(problem, c, zv, zv, nullptr, options_.max_project_iterations, y,
+                 ws != nullptr ? ws : &local, /*keep_best=*/true, until_feasible);
+  }
+
   enum class Restoration { kMoved, kStuck, kStationary, kEvaluationFailed };
 
   // The component at a point of this solve, in its scaled coordinates (ws->frames' scaling).
@@ -547,8 +551,9 @@ class ComponentProjection {
       }
       const double dnorm = ws->d.norm();
 #ifdef CMC_SPARSE_TRACE
-      std::fprintf(stderr, "it %d viol %.3g |d| %.3g |d_p| %.3g solved %d rows %d curved %d\n", it, viol,
-                   dnorm, ws->d_p.norm(), int(solved), int(ws->rows.size()), int(curved));
+      std::fprintf(stderr, "it %d viol %.3g |d| %.3g |d_p| %.3g solved %d rows %d curved %d\n",
+                   it, viol, dnorm, ws->d_p.norm(), int(solved), int(ws->rows.size()),
+                   int(curved));
 #endif
       if (feasible && solved &&
           dnorm <= options_.step_tolerance * (1.0 + F->y.norm() + ws->r.norm())) {
@@ -633,11 +638,8 @@ class ComponentProjection {
         continue;
       }
 #ifdef CMC_SPARSE_TRACE
-      {
-        double vh = F->eval.h.size() ? F->eval.h.cwiseAbs().maxCoeff() : 0.0, vg = 0.0; int ig = -1;
-        for (int i = 0; i < ng; ++i) if (-F->eval.g[i] > vg) { vg = -F->eval.g[i]; ig = i; }
-        std::fprintf(stderr, "  alpha %.3g rho %.3g dphi %.3g armijo %.3g vh %.3g vg %.3g (row %d, working %d lambda %.3g) dist %.6g\n", alpha, rho, dphi, armijo, vh, vg, ig, ig>=0?int(ws->working[ig]):-1, ig>=0?ws->lambda[ig]:0.0, ws->r.norm());
-      }
+      std::fprintf(stderr, "  accepted alpha %.3g rho %.3g dphi %.3g armijo %.3g |z - w| %.6g\n",
+                   alpha, rho, dphi, armijo, ws->r.norm());
 #endif
       if (!feasible) {
         const double l1_t = internal::L1(T.eval.h, T.eval.g);
