@@ -591,12 +591,92 @@ TEST_CASE("sparse frame: rank-deficient J_h and failing factors give statuses") 
 
 // ------------------------------------------------------------------------------ retraction
 
+// The metric projection, as NewtonProjection computes it (Retract's orthographic start off).
+cmc::sparse::ComponentProjection MetricProjection() {
+  cmc::sparse::ComponentProjection::Options o;
+  o.orthographic = false;
+  return cmc::sparse::ComponentProjection(o);
+}
+
+// How far y is from the orthographic retraction of z = x + v at the frame f of x: the residual
+// of y - z = J_h(x)^T nu + J_g,A(x)^T lambda (A: the rows active at y; lambda >= 0 pushes y
+// into g >= 0) by least squares, and the most negative lambda, both relative to 1 + |z - y|.
+std::pair<double, double> OrthographicOptimality(const cmc::Problem& problem,
+                                                  const cmc::sparse::ComponentFrame& f,
+                                                  const Eigen::VectorXd& y,
+                                                  const Eigen::VectorXd& z) {
+  cmc::ComponentEvaluation at_y;
+  REQUIRE(problem.EvaluateComponentLocal(0, y, &at_y, false) == cmc::EvalStatus::kOk);
+  const Eigen::MatrixXd Jh = f.eval.J_h_x, Jg = f.eval.J_g_x;
+  std::vector<int> active;
+  for (Eigen::Index i = 0; i < at_y.g.size(); ++i)
+    if (std::abs(at_y.g[i]) <= 1e-9) active.push_back(static_cast<int>(i));
+  const Eigen::Index nh = Jh.rows(), na = static_cast<Eigen::Index>(active.size());
+  Eigen::MatrixXd A(y.size(), nh + na);
+  A.leftCols(nh) = Jh.transpose();
+  for (Eigen::Index j = 0; j < na; ++j) A.col(nh + j) = Jg.row(active[static_cast<std::size_t>(j)]).transpose();
+  const Eigen::VectorXd r = y - z;
+  const Eigen::VectorXd mult = A.colPivHouseholderQr().solve(r);
+  const double scale = 1.0 + r.norm();
+  const double lambda_min = na > 0 ? mult.tail(na).minCoeff() : 0.0;
+  return {(A * mult - r).norm() / scale, lambda_min / scale};
+}
+
+TEST_CASE("sparse retraction: the orthographic retraction moves along the start's normal cone") {
+  cmc::Problem problem;
+  BuildThreePoints(&problem);
+  std::mt19937 rng(34);
+  const cmc::Tolerances tol;
+  const cmc::sparse::ComponentProjection orthographic;  // the default
+  const cmc::sparse::ComponentProjection metric = MetricProjection();
+  cmc::sparse::ComponentProjection::Workspace ws;
+  int certified = 0, second_order = 0;
+  for (const DenseM::Point& x : DenseFeasiblePoints(16, rng)) {
+    cmc::sparse::ComponentFrame f;
+    REQUIRE(cmc::IsUsable(cmc::sparse::Linearize(problem, 0, x, tol, &f)));
+    for (int trial = 0; trial < 8; ++trial) {
+      Eigen::VectorXd v = RandomVector(9, rng, trial < 4 ? 0.05 : 0.25);
+      if (trial % 2 == 0) v = f.basis * (f.basis.transpose() * v);  // tangent
+      INFO("x = " << x.transpose() << "\nv = " << v.transpose());
+      Eigen::VectorXd y;
+      const cmc::RetractionResult r = orthographic.Retract(problem, f, v, &y, &ws);
+      INFO(cmc::ToString(r.status) << " in " << r.iterations);
+      REQUIRE(r.ok());
+      CHECK(problem.MaxViolationLocal(0, y) <= tol.feasibility);
+      if (!r.exact()) continue;
+      // Where the chord iteration does not settle, Retract falls back on the metric projection.
+      const auto [residual, lambda_min] = OrthographicOptimality(problem, f, y, x + v);
+      if (residual <= 1e-9 && lambda_min >= -1e-9)
+        ++certified;
+      else
+        CHECK(ProjectionOptimality(problem, 0, y, x + v) <= 1e-9);
+    }
+    // Both retractions are second order: they differ by O(t^3) along a tangent direction that
+    // no active row blocks (halving t divides the gap by about 8).
+    if (!f.active.empty()) continue;
+    const Eigen::VectorXd v = cmc::sparse::ToAmbient(f, RandomVector(f.basis.cols(), rng)).normalized();
+    double gap[2];
+    for (int k = 0; k < 2; ++k) {
+      const double t = k == 0 ? 0.1 : 0.05;
+      Eigen::VectorXd yo, ym;
+      REQUIRE(orthographic.Retract(problem, f, t * v, &yo, &ws).exact());
+      REQUIRE(metric.Retract(problem, f, t * v, &ym, &ws).exact());
+      gap[k] = (yo - ym).norm();
+    }
+    INFO("gap at t = 0.1: " << gap[0] << ", at 0.05: " << gap[1]);
+    CHECK(gap[1] <= 0.2 * gap[0] + 1e-13);
+    ++second_order;
+  }
+  CHECK(certified >= 80);
+  CHECK(second_order >= 2);
+}
+
 TEST_CASE("sparse retraction: lands on the set and agrees with the dense NewtonProjection") {
   cmc::Problem problem;
   BuildThreePoints(&problem);
   std::mt19937 rng(21);
   const cmc::Tolerances tol;
-  const cmc::sparse::ComponentProjection sparse;
+  const cmc::sparse::ComponentProjection sparse = MetricProjection();
   cmc::sparse::ComponentProjection::Workspace ws;
   const cmc::NewtonProjection newton;
   int compared = 0, onto_boundary = 0;
@@ -711,19 +791,30 @@ TEST_CASE("sparse kernel on a planar-chain knot") {
     CHECK((Projector(f.basis) - Projector(Bd)).norm() <= 1e-11);
     // Tangent steps of growing size (torque limits inactive, angle limits possibly crossed).
     const cmc::sparse::ComponentProjection sparse;
+    const cmc::sparse::ComponentProjection metric = MetricProjection();
     cmc::sparse::ComponentProjection::Workspace ws;
+    int orthographic = 0;
     for (const double scale : {0.01, 0.1, 0.3}) {
       for (int t = 0; t < 3; ++t) {
         Eigen::VectorXd v = f.basis * RandomVector(f.tangent_size(), rng, scale);
         Eigen::VectorXd y;
-        const cmc::RetractionResult r = sparse.Retract(problem, f, v, &y, &ws);
+        cmc::RetractionResult r = metric.Retract(problem, f, v, &y, &ws);
         INFO("pd " << pd << " scale " << scale << ": " << cmc::ToString(r.status) << " in "
                    << r.iterations);
         REQUIRE(r.status == cmc::RetractionStatus::kSuccess);
         CHECK(problem.MaxViolationLocal(0, y) <= tol.feasibility);
         CHECK(ProjectionOptimality(problem, 0, y, x + v) <= 1e-9);
+        r = sparse.Retract(problem, f, v, &y, &ws);
+        REQUIRE(r.status == cmc::RetractionStatus::kSuccess);
+        CHECK(problem.MaxViolationLocal(0, y) <= tol.feasibility);
+        const auto [residual, lambda_min] = OrthographicOptimality(problem, f, y, x + v);
+        if (residual <= 1e-9 && lambda_min >= -1e-9)
+          ++orthographic;
+        else
+          CHECK(ProjectionOptimality(problem, 0, y, x + v) <= 1e-9);
       }
     }
+    CHECK(orthographic >= 6);
     // A joint driven past its angle limit ends on it.
     Eigen::VectorXd v = Eigen::VectorXd::Zero(N);
     const int q0 = problem.local_offset(chain.joint[1]);

@@ -91,6 +91,10 @@ struct TrustRegionOptions {
 
 namespace internal {
 
+// Unmeasured accepted steps in a row that may leave the projected gradient no smaller before
+// the solve stops (see the loop).
+inline constexpr int kMaxStalledSteps = 3;
+
 // A += 10 sigma * sum_{mu_i > 0} u_i u_i^T (u_i = G_i / |G_i|) with the smallest sigma in
 // {1e-2, 1e-1, ..., 1e6} * scale that makes A + sigma P + floor I positive definite (A is left
 // alone when it already is), and sigma = 1e6 * scale when none does.
@@ -172,6 +176,7 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
   if (!InvokeCallbacks(row, sub->point(), callbacks...)) return finish(TerminationType::kUserStop);
 
   double lambda = options.initial_damping * sub->scale();
+  int stalled = 0;  // consecutive unmeasured steps that left the projected gradient no smaller
   double nu = 2.0;
   bool qp_trouble = false;  // a step QP failed its certificate since the last accepted step
   int inner = 0;
@@ -303,8 +308,11 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
     if (row.step_norm <= options.step_tolerance * (1.0 + sub->point_norm()))
       return finish(TerminationType::kFunctionTolerance);
     // A step whose decrease is below f's round-off proves nothing about f; it is progress
-    // only if it made the projected gradient smaller.
-    if (unmeasured && !(sub->gradient_norm() < gnorm_old))
+    // only if it made the projected gradient smaller. Where convergence is linear (a
+    // Gauss-Newton model at a non-zero residual) the gradient need not shrink at every step,
+    // so the solve stops after kMaxStalledSteps such steps in a row.
+    stalled = unmeasured && !(sub->gradient_norm() < gnorm_old) ? stalled + 1 : 0;
+    if (stalled >= kMaxStalledSteps)
       return finish(NoProgress(sub->frame_status(), summary,
                                "f and the gradient stopped decreasing",
                                TerminationType::kFunctionTolerance));

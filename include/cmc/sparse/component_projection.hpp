@@ -36,6 +36,17 @@
 // normal part's curvature (B^T C d_p) is left out: d_p is O(|h|), so this costs nothing in rate.
 // Measured (docs/sparse.md): 7-9 iterations instead of 25-42 for moderate steps.
 //
+// Retract: the orthographic retraction first (Absil and Malick, "Projection-like retractions
+// on matrix manifolds", SIAM J. Optim. 2012): y + v moved along the normal cone at the start y,
+//   h(w) = 0,  g(w) >= 0,  w - (y + v) = J_h(y)^T nu + J_g(y)^T lambda,  lambda >= 0 (g(w)),
+// by the iteration above with every Jacobian frozen at y (a chord method: the start's split,
+// basis and tangent rows, so an iteration costs one evaluation without Jacobians). Like the
+// metric projection it is a second-order retraction (the two differ by O(|v|^3), tested), and
+// the chord contracts by about kappa |v| per iteration. Where it does not settle (a contraction
+// above kChordContraction, the cap, a failed evaluation or QP) Retract computes the metric
+// projection. On the quadruped jump it cut the retractions' time 6.7x (docs/sparse.md).
+// Options::orthographic = false: the metric projection always. Project is always metric.
+//
 // The iterates' frames use one Cholesky-QR pass and skip the |J_h B| check (FrameOptions):
 // only span(B) decides the fixed point, and feasibility is certified on h and g themselves.
 //
@@ -47,8 +58,8 @@
 // violated inequalities (Eigen::SimplicialLDLT), with lm adapted as in the dense policy.
 //
 // Statuses (cmc/retraction.hpp): kSuccess only when w is feasible to Tolerances::feasibility
-// AND the step QP, solved and certified at w, moved w by at most step_tolerance (1 + |w| +
-// |z - w|); kInexact when w is feasible but that test did not pass (from Project, w may then
+// AND the step QP, solved and certified at w (at y for the orthographic retraction), moved w
+// by at most step_tolerance (1 + |w| + |z - w|); kInexact when w is feasible but that test did not pass (from Project, w may then
 // be the earlier feasible iterate nearest to z; from FeasiblePoint, the first feasible one);
 // kRankDeficient when J_h is rank-deficient at a feasible point; kInfeasible when the
 // violation is stationary above the tolerance; kNotConverged on a stall or the iteration cap; kEvaluationFailed when a factor
@@ -115,6 +126,10 @@ class ComponentProjection {
     // Add the constraint curvature (differenced Jacobians along B: n component evaluations)
     // once Gauss-Newton contracts by less than kSlowGaussNewton per iteration.
     bool curvature = true;
+    // Retract: first the orthographic retraction (the chord iteration on the start's frame, see
+    // the header), the metric projection only where that does not settle. false: the metric
+    // projection always (eq. 12 as written).
+    bool orthographic = true;
     FrameOptions frame;                // the split's pivoting
   };
 
@@ -193,8 +208,13 @@ class ComponentProjection {
     const bool usable = at.status != FrameStatus::kEvaluationFailed &&
                         at.eval.status == EvalStatus::kOk &&
                         at.eval.component() == at.component;
+    Workspace* w = ws != nullptr ? ws : &local;
+    if (usable && options_.orthographic && at.status != FrameStatus::kEqualityRankDeficient) {
+      RetractionResult r;
+      if (Orthographic(problem, at, z, y, w, &r)) return r;
+    }
     return Solve(problem, at.component, z, at.y, usable ? &at : nullptr,
-                 options_.max_iterations, y, ws != nullptr ? ws : &local);
+                 options_.max_iterations, y, w);
   }
 
   /// y = the nearest feasible point of component c to z (its own point).
@@ -226,6 +246,77 @@ class ComponentProjection {
   }
 
   enum class Restoration { kMoved, kStuck, kStationary, kEvaluationFailed };
+
+  static constexpr int kMaxChordIterations = 40;
+  static constexpr double kChordContraction = 0.25;
+
+  // Retract's orthographic retraction: from w = y, the steps of Solve with everything but h and
+  // g frozen at the start F (its split, basis and tangent rows), so an iteration costs one
+  // evaluation without Jacobians and solves with F's factors. True when it settled: w feasible
+  // and the frozen step QP at w moved it by at most step_tolerance (1 + |w| + |z - w|), i.e. w
+  // solves h(w) = 0, g(w) >= 0, z - w = J_h(y)^T nu + J_g(y)^T lambda, lambda >= 0
+  // complementary to g(w). False (nothing written) when it did not: a failed evaluation or QP,
+  // a step that contracts by less than kChordContraction, or the iteration cap.
+  bool Orthographic(const Problem& problem, const ComponentFrame& F, const Eigen::VectorXd& z,
+                    Eigen::VectorXd* y_out, Workspace* ws, RetractionResult* result) const {
+    const Tolerances& tol = options_.tolerances;
+    const int c = F.component;
+    const int nh = static_cast<int>(F.eval.h.size());
+    const int ng = static_cast<int>(F.eval.g.size());
+    const Eigen::MatrixXd& B = F.basis;
+    const int nt = static_cast<int>(B.cols());
+    if (nt == 0) return false;
+    for (ComponentFrame& f : ws->frames)
+      if (&f.inv_scale != &F.inv_scale) f.inv_scale = F.inv_scale;
+    ws->trial = F.y;  // w
+    const ComponentEvaluation* at = &F.eval;
+    ws->working.setConstant(ng, false);
+    ws->qp_rows = &F.tangent_rows;
+    ws->qp_w0 = &ws->w0;
+    double previous = std::numeric_limits<double>::infinity();
+    for (int it = 0; it < kMaxChordIterations; ++it) {
+      ++ws->iterations_total;
+      const double viol = internal::Violation(at->h, at->g);
+      if (nh > 0) {
+        F.reduction.SolveBasic(-at->h, &ws->d_part);
+        ws->d_p = ws->d_part;
+        ws->d_p.noalias() -= B * (B.transpose() * ws->d_part);
+      } else {
+        ws->d_p.setZero(z.size());
+      }
+      ws->r = z - ws->trial;
+      ws->w0.noalias() = B.transpose() * ws->r;
+      if (ng > 0) {
+        ws->b_all = -at->g;
+        ws->b_all.noalias() -= F.eval.J_g_x * ws->d_p;
+      }
+      bool any_dropped = false;
+      if (SolveStepQp(tol, /*keep_all=*/true, &F, ws, &any_dropped) != QpStatus::kSolved)
+        return false;
+      ws->d = ws->d_p;
+      ws->d.noalias() += B * ws->u;
+      const double dnorm = ws->d.norm();
+#ifdef CMC_SPARSE_TRACE
+      std::fprintf(stderr, "chord %d viol %.3g |d| %.3g\n", it, viol, dnorm);
+#endif
+      if (!std::isfinite(dnorm)) return false;
+      if (viol <= tol.feasibility &&
+          dnorm <= options_.step_tolerance * (1.0 + ws->trial.norm() + ws->r.norm())) {
+        *y_out = ws->trial;
+        result->status = RetractionStatus::kSuccess;
+        result->iterations = it + 1;
+        result->violation = viol;
+        return true;
+      }
+      // Step 0 is the step itself, later ones its corrections: their ratio is the rate.
+      if (it >= 2 && dnorm > kChordContraction * previous) return false;
+      if (it >= 1) previous = dnorm;
+      ws->trial += ws->d;
+      if (Evaluate(problem, c, ws->trial, &ws->probe, false, ws) != EvalStatus::kOk) return false;
+      at = &ws->probe;
+    }
+    return false;
+  }
 
   // The component at a point of this solve, in its scaled coordinates (ws->frames' scaling).
   static EvalStatus Evaluate(const Problem& problem, int c, const Eigen::VectorXd& y,
