@@ -38,7 +38,7 @@ using bench::ResultRow;
 
 struct Args {
   std::string solver = "cmc", json, trajectory, urdf = CMC_VISION60_URDF, guess = "feasible";
-  int threads = 1, print_level = 0, max_iter = 1000, curvature = 1;
+  int threads = 1, print_level = 0, max_iter = 1000, curvature = 0;
   double max_cpu_time = 3600.0;
   std::array<int, 4> steps{{20, 10, 20, 20}};
 };
@@ -169,7 +169,8 @@ void Usage() {
                "                      [--curvature 0|1] [--guess feasible|nearest] [--urdf FILE]\n"
                "  --guess: each knot's first feasible iterate (default) or its nearest feasible\n"
                "    point\n"
-               "  --curvature: the constraints' curvature in cmc's model (default 1)\n"
+               "  --curvature: the constraints' curvature in cmc's model (default 0: the\n"
+               "               Gauss-Newton model, which reaches the lower cost here)\n"
                "  --max-iter: cmc's LM and IPOPT (the baselines keep the reference's caps)\n"
                "  --steps: steps per phase (stance, rear push, flight, landing; default\n"
                "    20,10,20,20: the paper's 71 knots)\n");

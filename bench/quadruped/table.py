@@ -5,17 +5,18 @@ after the other from the same per-knot feasible guess.
 
 One Markdown row per method: the dimension it searches (the reference's variable count for
 the ambient methods, the manifold dimension for cmc, the equality manifold's for CM-Opt;
-cmc runs twice, with its default model and with the Gauss-Newton model alone),
+cmc with the Gauss-Newton model, quadruped_jump's default; `cmc-curvature` adds a row with
+the constraints' curvature in the model, the library's default),
 status, iterations, time, the final equality and inequality violations in SI units (largest
 row) and over the tolerances (the paper's measure: 2-norms of the rows divided by their
 tolerances), the largest violation over the iterates, and the cost. Then the paper's rows.
 
     python3 bench/quadruped/table.py --max-time 900
-    python3 bench/quadruped/table.py --solvers cmc-gn,ipopt --threads 2 --trajectory jump.csv
+    python3 bench/quadruped/table.py --solvers cmc,ipopt --threads 2 --trajectory jump.csv
 
 Each method runs alone (nothing else should run meanwhile); the JSON documents are kept in
---out (default: a temporary directory). --trajectory writes the trajectory of cmc with the
-Gauss-Newton model (the lowest cost) as CSV for bench/quadruped/plot_jump.py.
+--out (default: a temporary directory). --trajectory writes cmc's trajectory as CSV for
+bench/quadruped/plot_jump.py.
 """
 import argparse
 import json
@@ -24,9 +25,9 @@ import subprocess
 import sys
 import tempfile
 
-ALL = "cmc,cmc-gn,penalty,augl,sqp,cmopt,ipopt"
-# cmc-gn: cmc with the Gauss-Newton model alone (--curvature 0), no constraint curvature.
-NAMES = {"cmc": "CMC-Opt (cmc)", "cmc-gn": "CMC-Opt (cmc, Gauss-Newton model)",
+ALL = "cmc,penalty,augl,sqp,cmopt,ipopt"
+# cmc-curvature: cmc with the constraints' curvature in its model (--curvature 1).
+NAMES = {"cmc": "CMC-Opt (cmc)", "cmc-curvature": "CMC-Opt (cmc, constraint curvature)",
          "penalty": "Penalty", "augl": "Augmented Lagrangian",
          "sqp": "SQP", "cmopt": "CM-Opt", "ipopt": "IPOPT"}
 # Table I of the paper (cmc-opt.tex): dimension, time (s), violation (tolerance-scaled), cost.
@@ -50,7 +51,7 @@ def main():
     ap.add_argument("--max-iter", type=int, default=1000, help="cmc's LM and IPOPT")
     ap.add_argument("--max-time", type=float, default=1800.0, help="per method, seconds")
     ap.add_argument("--out", help="directory for the JSON documents (default: temporary)")
-    ap.add_argument("--trajectory", help="write cmc-gn's trajectory here (CSV)")
+    ap.add_argument("--trajectory", help="write cmc's trajectory here (CSV)")
     args = ap.parse_args()
     if not os.path.exists(args.binary):
         sys.exit(f"table.py: {args.binary} not found (build the quadruped_jump target)")
@@ -67,9 +68,9 @@ def main():
             cmd = [args.binary, "--solver", solver.split("-")[0], "--threads", str(args.threads),
                    "--max-iter", str(args.max_iter), "--max-cpu-time", str(args.max_time),
                    "--json", out]
-            if solver == "cmc-gn":
-                cmd += ["--curvature", "0"]
-            if solver == "cmc-gn" and args.trajectory:
+            if solver == "cmc-curvature":
+                cmd += ["--curvature", "1"]
+            if solver == "cmc" and args.trajectory:
                 cmd += ["--trajectory", args.trajectory]
             if os.path.exists(out):
                 os.remove(out)  # never read an earlier run's document
@@ -80,7 +81,7 @@ def main():
             with open(out) as f:
                 doc = json.load(f)
             p, r = doc["problem"], doc["results"][0]
-            dim = {"cmc": p["manifold_dimension"], "cmc-gn": p["manifold_dimension"],
+            dim = {"cmc": p["manifold_dimension"], "cmc-curvature": p["manifold_dimension"],
                    "cmopt": p["variables"] - p["equality_rows"]}.get(solver, p["variables"])
             print(f"| {NAMES[solver]} | {dim} | {r['status']} | {r['iterations']} | "
                   f"{fmt(r['time_s'])} | {fmt(r['equality_violation'])} | "
