@@ -11,7 +11,9 @@
 //
 // Contract (checked by tests/invariants.hpp for every policy):
 //  1. When ok() (kSuccess or kInexact), y satisfies every constraint to Tolerances::feasibility;
-//     kSuccess also certifies that y is the projection (its optimality test passed).
+//     kSuccess also certifies that y is the retraction's answer (its optimality test passed:
+//     the projection's, or for cmc::sparse::ComponentProjection's orthographic Retract, that of
+//     the move along the start's normal cone).
 //  2. On any other status, y is untouched: the caller keeps its feasible point.
 //  3. Retract(x, 0) = x and d/dt Retract(x, t v) at t = 0 is v for v in the tangent cone.
 #pragma once
@@ -21,7 +23,8 @@
 namespace cmc {
 
 enum class RetractionStatus {
-  kSuccess,            // y is feasible to Tolerances::feasibility and is the projection
+  kSuccess,            // y is feasible to Tolerances::feasibility and is the retraction's
+                       // answer (the projection, or the orthographic retraction: see above)
   kInexact,            // y is feasible to Tolerances::feasibility, but the projection's
                        // optimality did not settle (iteration cap, or no further merit decrease)
   kNotConverged,       // stopped (iteration cap, or a stalled line search) before feasibility
