@@ -39,7 +39,8 @@ using bench::ResultRow;
 struct Args {
   std::string solver = "cmc", json, trajectory, urdf = CMC_VISION60_URDF, guess = "feasible";
   int threads = 1, print_level = 0, max_iter = 1000, curvature = 0;
-  double max_cpu_time = 3600.0;
+  double max_cpu_time = 3600.0, function_tolerance = 0.0;
+  std::string retraction = "orthographic";
   std::array<int, 4> steps{{20, 10, 20, 20}};
 };
 
@@ -126,6 +127,7 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->num_threads = a.threads;
   lm->options.constraint_curvature = a.curvature == 1;
   lm->options.max_solver_time_in_seconds = a.max_cpu_time;
+  lm->retraction.mutable_options().orthographic = a.retraction == "orthographic";
 }
 
 bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, ResultRow* row,
@@ -133,6 +135,7 @@ bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, Re
   cmc::sparse::LevenbergMarquardt lm;
   Configure(a, &lm);
   lm.options.max_iterations = a.max_iter;
+  lm.options.function_tolerance = a.function_tolerance;
   bench::RunSparse("cmc", lm, jump.problem, jump.tolerances, x, a.print_level, a.threads, row);
   return true;
 }
@@ -167,10 +170,15 @@ void Usage() {
                "                      [--json FILE] [--trajectory FILE.csv] [--print-level N]\n"
                "                      [--max-iter N] [--max-cpu-time S] [--steps S0,S1,S2,S3]\n"
                "                      [--curvature 0|1] [--guess feasible|nearest] [--urdf FILE]\n"
+               "                      [--retraction orthographic|metric] [--function-tolerance F]\n"
                "  --guess: each knot's first feasible iterate (default) or its nearest feasible\n"
                "    point\n"
                "  --curvature: the constraints' curvature in cmc's model (default 0: the\n"
                "               Gauss-Newton model, which reaches the lower cost here)\n"
+               "  --retraction: Retract's orthographic start (default) or the metric\n"
+               "    projection always (cmc and the baselines on its LM)\n"
+               "  --function-tolerance: cmc stops when a step lowers the cost by at most F\n"
+               "    times the cost (default 0: off; the reference's rule is 1e-5)\n"
                "  --max-iter: cmc's LM and IPOPT (the baselines keep the reference's caps)\n"
                "  --steps: steps per phase (stance, rear push, flight, landing; default\n"
                "    20,10,20,20: the paper's 71 knots)\n");
@@ -194,11 +202,15 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--trajectory") a->trajectory = v;
     else if (k == "--urdf") a->urdf = v;
     else if (k == "--guess") a->guess = v, ok = a->guess == "feasible" || a->guess == "nearest";
+    else if (k == "--retraction")
+      a->retraction = v, ok = a->retraction == "orthographic" || a->retraction == "metric";
     else if (k == "--threads") ok = integer(&a->threads) && a->threads >= 1;
     else if (k == "--print-level") ok = integer(&a->print_level);
     else if (k == "--curvature") ok = integer(&a->curvature) && a->curvature <= 1;
     else if (k == "--max-iter") ok = integer(&a->max_iter);
     else if (k == "--max-cpu-time") a->max_cpu_time = std::strtod(v, &end), ok = *end == '\0';
+    else if (k == "--function-tolerance")
+      a->function_tolerance = std::strtod(v, &end), ok = *end == '\0' && a->function_tolerance >= 0.0;
     else if (k == "--steps") {
       ok = std::sscanf(v, "%d,%d,%d,%d", &a->steps[0], &a->steps[1], &a->steps[2],
                        &a->steps[3]) == 4;

@@ -247,6 +247,35 @@ class ComponentProjection {
 
   enum class Restoration { kMoved, kStuck, kStationary, kEvaluationFailed };
 
+  // d = the min-norm solution of J_h d = -h with F's split (SolveBasic, then its part along
+  // F's basis removed).
+  static void NormalStep(const ComponentFrame& F, const Eigen::VectorXd& h, Eigen::VectorXd* d,
+                         Workspace* ws) {
+    if (h.size() == 0) {
+      d->setZero(F.y.size());
+      return;
+    }
+    F.reduction.SolveBasic(-h, &ws->d_part);
+    *d = ws->d_part;
+    d->noalias() -= F.basis * (F.basis.transpose() * ws->d_part);
+  }
+
+  // The linearized projection's data at w, with F's split, basis and J_g (F's own point's in
+  // Solve, the start's in Orthographic) and the constraint values h, g at w: the normal step
+  // d_p (min-norm solution of J_h d = -h), r = z - w, w0 = B^T r and the QP's right-hand
+  // sides b_all = -g - J_g d_p.
+  static void LinearizedProjection(const ComponentFrame& F, const Eigen::VectorXd& h,
+                                   const Eigen::VectorXd& g, const Eigen::VectorXd& w,
+                                   const Eigen::VectorXd& z, Workspace* ws) {
+    NormalStep(F, h, &ws->d_p, ws);
+    ws->r = z - w;
+    ws->w0.noalias() = F.basis.transpose() * ws->r;
+    if (g.size() > 0) {
+      ws->b_all = -g;
+      ws->b_all.noalias() -= F.eval.J_g_x * ws->d_p;
+    }
+  }
+
   static constexpr int kMaxChordIterations = 40;
   static constexpr double kChordContraction = 0.25;
 
@@ -260,14 +289,9 @@ class ComponentProjection {
   bool Orthographic(const Problem& problem, const ComponentFrame& F, const Eigen::VectorXd& z,
                     Eigen::VectorXd* y_out, Workspace* ws, RetractionResult* result) const {
     const Tolerances& tol = options_.tolerances;
-    const int c = F.component;
-    const int nh = static_cast<int>(F.eval.h.size());
     const int ng = static_cast<int>(F.eval.g.size());
     const Eigen::MatrixXd& B = F.basis;
-    const int nt = static_cast<int>(B.cols());
-    if (nt == 0) return false;
-    for (ComponentFrame& f : ws->frames)
-      if (&f.inv_scale != &F.inv_scale) f.inv_scale = F.inv_scale;
+    if (B.cols() == 0) return false;
     ws->trial = F.y;  // w
     const ComponentEvaluation* at = &F.eval;
     ws->working.setConstant(ng, false);
@@ -277,19 +301,7 @@ class ComponentProjection {
     for (int it = 0; it < kMaxChordIterations; ++it) {
       ++ws->iterations_total;
       const double viol = internal::Violation(at->h, at->g);
-      if (nh > 0) {
-        F.reduction.SolveBasic(-at->h, &ws->d_part);
-        ws->d_p = ws->d_part;
-        ws->d_p.noalias() -= B * (B.transpose() * ws->d_part);
-      } else {
-        ws->d_p.setZero(z.size());
-      }
-      ws->r = z - ws->trial;
-      ws->w0.noalias() = B.transpose() * ws->r;
-      if (ng > 0) {
-        ws->b_all = -at->g;
-        ws->b_all.noalias() -= F.eval.J_g_x * ws->d_p;
-      }
+      LinearizedProjection(F, at->h, at->g, ws->trial, z, ws);
       bool any_dropped = false;
       if (SolveStepQp(tol, /*keep_all=*/true, &F, ws, &any_dropped) != QpStatus::kSolved)
         return false;
@@ -312,7 +324,9 @@ class ComponentProjection {
       if (it >= 2 && dnorm > kChordContraction * previous) return false;
       if (it >= 1) previous = dnorm;
       ws->trial += ws->d;
-      if (Evaluate(problem, c, ws->trial, &ws->probe, false, ws) != EvalStatus::kOk) return false;
+      if (EvaluateScaled(problem, F.component, ws->trial, F.inv_scale, &ws->unscaled,
+                         &ws->probe, false) != EvalStatus::kOk)
+        return false;
       at = &ws->probe;
     }
     return false;
@@ -463,7 +477,6 @@ class ComponentProjection {
       F = &ws->frames[next];
       next ^= 1;
     }
-    const int N = static_cast<int>(z.size());
     const int nh = static_cast<int>(F->eval.h.size());
     const int ng = static_cast<int>(F->eval.g.size());
     double rho = 1.0;
@@ -555,22 +568,9 @@ class ComponentProjection {
       if (feasible && until_feasible) return inexact();
       const Eigen::MatrixXd& B = F->basis;
       const int nt = static_cast<int>(B.cols());
-      // Normal step: min-norm solution of J_h d = -h.
-      if (nh > 0) {
-        F->reduction.SolveBasic(-F->eval.h, &ws->d_part);
-        ws->d_p = ws->d_part;
-        ws->d_p.noalias() -= B * (B.transpose() * ws->d_part);
-      } else {
-        ws->d_p.setZero(N);
-      }
-      ws->r = z - F->y;
-      ws->w0.noalias() = B.transpose() * ws->r;
+      LinearizedProjection(*F, F->eval.h, F->eval.g, F->y, z, ws);
       bool solved = false, qp_failed = false;
       ws->lambda.setZero(ng);
-      if (ng > 0) {
-        ws->b_all = -F->eval.g;
-        ws->b_all.noalias() -= F->eval.J_g_x * ws->d_p;
-      }
       // Curvature (see the header): once Gauss-Newton contracts slowly, the reduced Hessian of
       // the projection's Lagrangian W = I - B^T C B replaces I, and the QP runs in s = L^T u.
       ws->qp_rows = &F->tangent_rows;
@@ -889,17 +889,10 @@ class ComponentProjection {
   // dependent in tangent coordinates or there is nothing to correct.
   bool SecondOrderCorrection(const Tolerances& tol, const ComponentFrame& F,
                              const ComponentFrame& T, Workspace* ws) const {
-    const int nh = static_cast<int>(F.eval.h.size());
     const int ng = static_cast<int>(F.eval.g.size());
     const Eigen::MatrixXd& B = F.basis;
     const int nt = static_cast<int>(B.cols());
-    if (nh > 0) {
-      F.reduction.SolveBasic(-T.eval.h, &ws->d_part);
-      ws->step = ws->d_part;
-      ws->step.noalias() -= B * (B.transpose() * ws->d_part);
-    } else {
-      ws->step.setZero(F.y.size());
-    }
+    NormalStep(F, T.eval.h, &ws->step, ws);
     ws->kept.clear();
     for (int i = 0; i < ng; ++i)
       if (ws->working[i] || T.eval.g[i] < 0.0) ws->kept.push_back(i);
