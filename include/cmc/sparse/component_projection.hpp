@@ -44,7 +44,7 @@
 // metric projection it is a second-order retraction (the two differ by O(|v|^3), tested), and
 // the chord contracts by about kappa |v| per iteration. Where it does not settle (a contraction
 // above kChordContraction, the cap, a failed evaluation or QP) Retract computes the metric
-// projection. On the quadruped jump it cut the retractions' time 6.7x (docs/sparse.md).
+// projection. On the quadruped jump it cut the retractions' time 6.4x (docs/sparse.md).
 // Options::orthographic = false: the metric projection always. Project is always metric.
 //
 // The iterates' frames use one Cholesky-QR pass and skip the |J_h B| check (FrameOptions):
