@@ -420,6 +420,98 @@ Eigen::VectorXd BuildChain(int links, bool pd, Chain* chain, std::mt19937& rng) 
 
 }  // namespace
 
+// ------------------------------------------------------------------------------ the split
+
+namespace {
+
+using SparseRows = Eigen::SparseMatrix<double, Eigen::RowMajor>;
+
+// m x n, row k: a diagonal entry at column k (so J has full rank) and `extra` others at random
+// columns; when dense_first, row 0 reads every column (the row an elimination should take last).
+SparseRows RandomSparseRows(int m, int n, int extra, bool dense_first, std::mt19937& rng) {
+  std::uniform_int_distribution<int> col(0, n - 1);
+  std::uniform_real_distribution<double> val(0.5, 1.5);
+  std::vector<Eigen::Triplet<double>> t;
+  for (int k = 0; k < m; ++k) {
+    std::vector<int> cols{k};
+    for (int e = 0; e < extra; ++e) cols.push_back(col(rng));
+    if (dense_first && k == 0)
+      for (int j = 0; j < n; ++j) cols.push_back(j);
+    std::sort(cols.begin(), cols.end());
+    cols.erase(std::unique(cols.begin(), cols.end()), cols.end());
+    for (int j : cols) t.emplace_back(k, j, (j == k ? 3.0 : 1.0) * val(rng));
+  }
+  SparseRows J(m, n);
+  J.setFromTriplets(t.begin(), t.end());
+  J.makeCompressed();
+  return J;
+}
+
+}  // namespace
+
+TEST_CASE("sparse split: fill-reducing elimination order, the rows' own order for the rank test") {
+  std::mt19937 rng(41);
+  const double rank = cmc::Tolerances{}.rank;
+  int dense_late = 0, sum_late = 0;
+  for (int trial = 0; trial < 6; ++trial) {
+    const int m = 30 + 5 * trial, n = m + 12;
+    const SparseRows J = RandomSparseRows(m, n, 3, /*dense_first=*/true, rng);
+    cmc::sparse::VariableReduction red;
+    REQUIRE(red.Compute(J, rank) == cmc::sparse::ReductionStatus::kOk);
+    // The order is a permutation; the dense row goes late (it is the densest node of J J^T).
+    std::vector<int> order = red.order();
+    std::vector<int> sorted = order;
+    std::sort(sorted.begin(), sorted.end());
+    for (int k = 0; k < m; ++k) REQUIRE(sorted[static_cast<std::size_t>(k)] == k);
+    const auto at0 = std::find(order.begin(), order.end(), 0) - order.begin();
+    if (at0 >= m / 2) ++dense_late;
+    // Every solve is in the constraints' own indexing, whatever the order.
+    Eigen::MatrixXd Z;
+    red.NullSpace(&Z);
+    CHECK((J * Z).norm() <= 1e-12 * Z.norm());
+    const Eigen::VectorXd rhs = RandomVector(m, rng);
+    Eigen::VectorXd d, nu;
+    red.SolveBasic(rhs, &d);
+    CHECK((J * d - rhs).norm() <= 1e-12 * (1.0 + d.norm()));
+    for (int t = 0; t < red.tangent_size(); ++t) CHECK(d[red.nonbasic()[static_cast<std::size_t>(t)]] == 0.0);
+    const Eigen::VectorXd nu0 = RandomVector(m, rng);
+    red.SolveTransposeBasic(Eigen::VectorXd(J.transpose() * nu0), &nu);
+    CHECK((nu - nu0).norm() <= 1e-10 * (1.0 + nu0.norm()));
+    // The same pattern with other values reuses the order; another pattern gets its own.
+    SparseRows J2 = J;
+    for (Eigen::Index p = 0; p < J2.nonZeros(); ++p) J2.valuePtr()[p] *= 1.25;
+    REQUIRE(red.Compute(J2, rank) == cmc::sparse::ReductionStatus::kOk);
+    CHECK(red.order() == order);
+    // Row 0 replaced by row i + row j (i < j): the first constraint depending on earlier
+    // ones is j, as in the rows' own order, even where the fill-reducing order eliminates row 0
+    // after i and j (then it is row 0 that depends on the others eliminated before it).
+    for (const auto& [i, j] : {std::pair<int, int>{1, 2}, {3, m - 1}, {m / 2, m - 2}}) {
+      SparseRows D = J;
+      D.row(0) = J.row(i) + J.row(j);
+      D.makeCompressed();
+      // The order of D's pattern, from a full-rank matrix with that pattern.
+      SparseRows Dp = D;
+      for (Eigen::Index p = Dp.outerIndexPtr()[0]; p < Dp.outerIndexPtr()[1]; ++p)
+        Dp.valuePtr()[p] *= 1.0 + 0.1 * static_cast<double>(p - Dp.outerIndexPtr()[0] + 1);
+      cmc::sparse::VariableReduction probe;
+      REQUIRE(probe.Compute(Dp, rank) == cmc::sparse::ReductionStatus::kOk);
+      const std::vector<int>& o = probe.order();
+      const auto pos = [&](int r) { return std::find(o.begin(), o.end(), r) - o.begin(); };
+      INFO("trial " << trial << " rows " << i << ", " << j << ": positions " << pos(0) << ", "
+                    << pos(i) << ", " << pos(j));
+      if (pos(0) > pos(i) && pos(0) > pos(j)) ++sum_late;
+      CHECK(red.Compute(D, rank) == cmc::sparse::ReductionStatus::kRankDeficient);
+      CHECK(red.dependent_row() == j);
+      // And a factorization after it is ordered again.
+      REQUIRE(red.Compute(J, rank) == cmc::sparse::ReductionStatus::kOk);
+      CHECK(red.order() == order);
+    }
+  }
+  // The order differed from the rows' own in the cases that make the checks above bite.
+  CHECK(dense_late >= 5);  // 6 measured
+  CHECK(sum_late >= 3);    // 5 of 18 measured
+}
+
 // ------------------------------------------------------------------------------ the frame
 
 TEST_CASE("sparse frame: same tangent space, active set and cone as the dense path") {
