@@ -759,7 +759,7 @@ TEST_CASE("sparse retraction: the orthographic retraction moves along the start'
     CHECK(gap[1] <= 0.2 * gap[0] + 1e-13);
     ++second_order;
   }
-  CHECK(certified >= 80);
+  CHECK(certified >= 110);  // 125 of 128 measured (a chord that gives up at a contraction above 0.7)
   CHECK(second_order >= 2);
 }
 

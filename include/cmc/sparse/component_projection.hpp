@@ -43,8 +43,9 @@
 // basis and tangent rows, so an iteration costs one evaluation without Jacobians). Like the
 // metric projection it is a second-order retraction (the two differ by O(|v|^3), tested), and
 // the chord contracts by about kappa |v| per iteration. Where it does not settle (a contraction
-// above kChordContraction, the cap, a failed evaluation or QP) Retract computes the metric
-// projection. On the quadruped jump it cut the retractions' time 6.4x (docs/sparse.md).
+// above kChordContraction, a rate that would not settle within the cap, a failed evaluation or
+// QP) Retract computes the metric projection. On the quadruped jump it cut the retractions'
+// time 6.4x (docs/sparse.md).
 // Options::orthographic = false: the metric projection always. Project is always metric.
 //
 // The iterates' frames use one Cholesky-QR pass and skip the |J_h B| check (FrameOptions):
@@ -276,8 +277,14 @@ class ComponentProjection {
     }
   }
 
-  static constexpr int kMaxChordIterations = 40;
-  static constexpr double kChordContraction = 0.25;
+  // The chord's budget. Its iterations are cheap against the metric projection's (measured on
+  // the quadruped jump's early, long steps: 0.025 ms against 2-3 ms, which evaluate Jacobians,
+  // factor them and, once Gauss-Newton slows, difference the curvature), and there it contracts
+  // by 0.2-0.5 per iteration: a slow chord that settles is still far cheaper than the fallback.
+  // It gives up when a step shrinks by less than kChordContraction or when, at the rate of its
+  // last step, it would not settle within kMaxChordIterations.
+  static constexpr int kMaxChordIterations = 100;
+  static constexpr double kChordContraction = 0.7;
 
   // Retract's orthographic retraction: from w = y, the steps of Solve with everything but h and
   // g frozen at the start F (its split, basis and tangent rows), so an iteration costs one
@@ -321,7 +328,13 @@ class ComponentProjection {
         return true;
       }
       // Step 0 is the step itself, later ones its corrections: their ratio is the rate.
-      if (it >= 2 && dnorm > kChordContraction * previous) return false;
+      if (it >= 2) {
+        const double rate = dnorm / previous;
+        if (!(rate <= kChordContraction)) return false;
+        const double target = options_.step_tolerance * (1.0 + ws->trial.norm() + ws->r.norm());
+        if (rate > 0.0 && std::log(target / dnorm) / std::log(rate) > kMaxChordIterations - it)
+          return false;
+      }
       if (it >= 1) previous = dnorm;
       ws->trial += ws->d;
       if (EvaluateScaled(problem, F.component, ws->trial, F.inv_scale, &ws->unscaled,
