@@ -32,9 +32,9 @@
 // minimum degree ordering (Eigen's AMDOrdering) of the pattern of J J^T, whose Cholesky factor
 // bounds the fill of this LU for every choice of pivots (George and Ng, SIAM J. Sci. Stat.
 // Comput. 1987). It is computed once per sparsity pattern and reused while J's pattern stays
-// the same (a drivers' J keeps the pattern its problem fixed). Measured on the 75 components of
+// the same (a driver's J keeps the pattern its problem fixed). Measured on the 75 components of
 // the quadruped jump (bench/quadruped, 520-534 rows, ~9,900 stored entries each): the factors
-// hold 2.8x fewer entries and the factorizations run 5.2x faster than in the rows' own order.
+// hold 2.8x fewer entries and the factorizations run 5.6x faster than in the rows' own order.
 //
 // Rank test (eq. 5 of the paper, as the dense path's QR states it): after eliminating the
 // earlier constraints, what is left of constraint k lives on the not-yet-pivoted variables,
