@@ -192,18 +192,24 @@ inline FrameStatus ReduceEqualities(const Tolerances& tol, ComponentFrame* f,
       return f->status = FrameStatus::kEqualityRankDeficient;
   }
   // The products J B with a row-major copy of B: each stored entry of J then adds a contiguous
-  // row of B (with B column-major it is a strided one). The same sums in the same order, 1.6x
-  // faster at the jump's knots (75 components: 9.4 ms -> 6.0 ms for J_h B).
-  f->basis_rows_ = f->basis;
-  if (nh > 0 && options.check_product) {
+  // row of B (with B column-major it is a strided one). The same sums in the same order: the
+  // jump's iterates are bitwise the same and its solve 2.5% faster (`quadruped_jump --solver
+  // cmc --threads 2`, 19.65 s -> 19.17 s, at commits 5d80ed7 and 3945a7c).
+  const bool check = nh > 0 && options.check_product;
+  if (check || ng > 0) f->basis_rows_ = f->basis;
+  if (check) {
     // The split is exact in exact arithmetic; round-off in J_B^-1 grows with its condition,
     // which threshold pivoting bounds only loosely. Check the product itself.
     f->product_.noalias() = f->eval.J_h_x * f->basis_rows_;
     if (!(f->product_.norm() <= 1.5e-8 * (1.0 + FrobeniusNorm(f->eval.J_h_x))))
       return f->status = FrameStatus::kEqualityRankDeficient;
   }
-  f->product_.noalias() = f->eval.J_g_x * f->basis_rows_;
-  f->tangent_rows = f->product_;
+  if (ng > 0) {
+    f->product_.noalias() = f->eval.J_g_x * f->basis_rows_;
+    f->tangent_rows = f->product_;
+  } else {
+    f->tangent_rows.resize(0, f->basis.cols());
+  }
   f->gradient_norms.resize(ng);
   for (int i = 0; i < ng; ++i) f->gradient_norms[i] = f->eval.J_g_x.row(i).norm();
   return f->status = FrameStatus::kOk;

@@ -277,12 +277,15 @@ class ComponentProjection {
     }
   }
 
-  // The chord's budget. Its iterations are cheap against the metric projection's (measured on
-  // the quadruped jump's early, long steps: 0.025 ms against 2-3 ms, which evaluate Jacobians,
-  // factor them and, once Gauss-Newton slows, difference the curvature), and there it contracts
-  // by 0.2-0.5 per iteration: a slow chord that settles is still far cheaper than the fallback.
-  // It gives up when a step shrinks by less than kChordContraction or when, at the rate of its
-  // last step, it would not settle within kMaxChordIterations.
+  // The chord's budget. A chord iteration evaluates h and g only; a metric one evaluates the
+  // Jacobians, factors them, orthonormalizes a basis and, once Gauss-Newton slows, differences
+  // the curvature (n more Jacobian evaluations). On the quadruped jump's first, long steps the
+  // chord contracts by 0.2-0.5 per iteration (-DCMC_SPARSE_TRACE prints its steps), so a slow
+  // chord that settles is still far cheaper than the fallback: with the earlier budget (a 4x
+  // contraction, 40 iterations) the jump's retractions took 7.1 s, with this one 3.7 s
+  // (`quadruped_jump --solver cmc --threads 2`, retract_time_s, at commits 61dbb23 and
+  // 5d80ed7). It gives up when a step shrinks by less than kChordContraction or when, at the
+  // rate of its last step, it would not settle within kMaxChordIterations.
   static constexpr int kMaxChordIterations = 100;
   static constexpr double kChordContraction = 0.7;
 
@@ -319,8 +322,9 @@ class ComponentProjection {
       std::fprintf(stderr, "chord %d viol %.3g |d| %.3g\n", it, viol, dnorm);
 #endif
       if (!std::isfinite(dnorm)) return false;
-      if (viol <= tol.feasibility &&
-          dnorm <= options_.step_tolerance * (1.0 + ws->trial.norm() + ws->r.norm())) {
+      // Settled: |d| at most this.
+      const double target = options_.step_tolerance * (1.0 + ws->trial.norm() + ws->r.norm());
+      if (viol <= tol.feasibility && dnorm <= target) {
         *y_out = ws->trial;
         result->status = RetractionStatus::kSuccess;
         result->iterations = it + 1;
@@ -331,7 +335,6 @@ class ComponentProjection {
       if (it >= 2) {
         const double rate = dnorm / previous;
         if (!(rate <= kChordContraction)) return false;
-        const double target = options_.step_tolerance * (1.0 + ws->trial.norm() + ws->r.norm());
         if (rate > 0.0 && std::log(target / dnorm) / std::log(rate) > kMaxChordIterations - it)
           return false;
       }

@@ -32,9 +32,10 @@
 // minimum degree ordering (Eigen's AMDOrdering) of the pattern of J J^T, whose Cholesky factor
 // bounds the fill of this LU for every choice of pivots (George and Ng, SIAM J. Sci. Stat.
 // Comput. 1987). It is computed once per sparsity pattern and reused while J's pattern stays
-// the same (a driver's J keeps the pattern its problem fixed). Measured on the 75 components of
-// the quadruped jump (bench/quadruped, 520-534 rows, ~9,900 stored entries each): the factors
-// hold 2.8x fewer entries and the factorizations run 5.6x faster than in the rows' own order.
+// the same (a driver's J keeps the pattern its problem fixed). On the quadruped jump
+// (bench/quadruped: 75 components of 520-534 rows) it halved the whole solve
+// (`quadruped_jump --solver cmc --threads 2`: 42.3 s -> 22.0 s, at commits 49cdfcb and 61dbb23);
+// `l_nonzeros()` and `u_nonzeros()` give the fill.
 //
 // Rank test (eq. 5 of the paper, as the dense path's QR states it): after eliminating the
 // earlier constraints, what is left of constraint k lives on the not-yet-pivoted variables,
