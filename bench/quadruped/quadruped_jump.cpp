@@ -40,7 +40,7 @@ struct Args {
   std::string solver = "cmc", json, trajectory, urdf = CMC_VISION60_URDF, guess = "feasible";
   int threads = 1, print_level = 0, max_iter = 1000, curvature = 0;
   double max_cpu_time = 3600.0, function_tolerance = 0.0;
-  std::string retraction = "orthographic";
+  std::string retraction = "orthographic", stop = "stationarity";
   std::array<int, 4> steps{{20, 10, 20, 20}};
 };
 
@@ -136,7 +136,16 @@ bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, Re
   Configure(a, &lm);
   lm.options.max_iterations = a.max_iter;
   lm.options.function_tolerance = a.function_tolerance;
+  if (a.stop == "reference") {
+    // The reference's CMC-Opt stops as GTSAM's LM does by default (quadruped-spec section 4),
+    // as the CM-Opt and SQP rows here do: 100 iterations counted as accepted steps (GTSAM
+    // counts linearizations), or an accepted step that lowers the cost by at most 1e-5 of it.
+    lm.options.max_iterations = 100;
+    lm.options.count_rejected_steps = false;
+    if (a.function_tolerance == 0.0) lm.options.function_tolerance = 1e-5;
+  }
   bench::RunSparse("cmc", lm, jump.problem, jump.tolerances, x, a.print_level, a.threads, row);
+  row->extra.insert(row->extra.end(), {{"stop", Quote(a.stop)}});
   return true;
 }
 // The paper's baselines with the reference's settings and its tolerances (constraints are
@@ -171,6 +180,7 @@ void Usage() {
                "                      [--max-iter N] [--max-cpu-time S] [--steps S0,S1,S2,S3]\n"
                "                      [--curvature 0|1] [--guess feasible|nearest] [--urdf FILE]\n"
                "                      [--retraction orthographic|metric] [--function-tolerance F]\n"
+               "                      [--stop stationarity|reference]\n"
                "  --guess: each knot's first feasible iterate (default) or its nearest feasible\n"
                "    point\n"
                "  --curvature: the constraints' curvature in cmc's model (default 0: the\n"
@@ -180,6 +190,9 @@ void Usage() {
                "  --function-tolerance: cmc stops when a step lowers the cost by at most F\n"
                "    times the cost (default 0: off; the reference's rule is 1e-5)\n"
                "  --max-iter: cmc's LM and IPOPT (the baselines keep the reference's caps)\n"
+               "  --stop: cmc runs to its stationarity test (default, up to --max-iter\n"
+               "    steps) or stops by the reference's rule, as CM-Opt and SQP do: 100\n"
+               "    accepted steps, or a relative decrease of at most 1e-5\n"
                "  --steps: steps per phase (stance, rear push, flight, landing; default\n"
                "    20,10,20,20: the paper's 71 knots)\n");
 }
@@ -204,6 +217,8 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--guess") a->guess = v, ok = a->guess == "feasible" || a->guess == "nearest";
     else if (k == "--retraction")
       a->retraction = v, ok = a->retraction == "orthographic" || a->retraction == "metric";
+    else if (k == "--stop")
+      a->stop = v, ok = a->stop == "stationarity" || a->stop == "reference";
     else if (k == "--threads") ok = integer(&a->threads) && a->threads >= 1;
     else if (k == "--print-level") ok = integer(&a->print_level);
     else if (k == "--curvature") ok = integer(&a->curvature) && a->curvature <= 1;

@@ -5,8 +5,9 @@ after the other from the same per-knot feasible guess.
 
 One Markdown row per method: the dimension it searches (the reference's variable count for
 the ambient methods, the manifold dimension for cmc, the equality manifold's for CM-Opt;
-cmc with the Gauss-Newton model, quadruped_jump's default; `cmc-curvature` adds a row with
-the constraints' curvature in the model, the library's default),
+cmc with the Gauss-Newton model, quadruped_jump's default; `cmc-reference` is cmc stopped by
+the reference's rule, as CM-Opt and SQP are, `cmc` cmc run on to its stationarity test;
+`cmc-curvature` adds a row with the constraints' curvature in the model, the library's default),
 status, iterations, time, the final equality and inequality violations in SI units (largest
 row) and over the tolerances (the paper's measure: 2-norms of the rows divided by their
 tolerances), the largest violation over the iterates, and the cost. Then the paper's rows.
@@ -25,9 +26,14 @@ import subprocess
 import sys
 import tempfile
 
-ALL = "cmc,penalty,augl,sqp,cmopt,ipopt"
+ALL = "cmc-reference,cmc,penalty,augl,sqp,cmopt,ipopt"
+# cmc-reference: cmc with the reference's stopping rule (--stop reference), the rule the
+# CM-Opt and SQP rows stop by: 100 accepted steps or a relative decrease of 1e-5.
+# cmc: cmc run on to its stationarity test (the library's stopping rule).
 # cmc-curvature: cmc with the constraints' curvature in its model (--curvature 1).
-NAMES = {"cmc": "CMC-Opt (cmc)", "cmc-curvature": "CMC-Opt (cmc, constraint curvature)",
+NAMES = {"cmc-reference": "CMC-Opt (cmc, the reference's stopping rule)",
+         "cmc": "CMC-Opt (cmc, to stationarity)",
+         "cmc-curvature": "CMC-Opt (cmc, constraint curvature)",
          "penalty": "Penalty", "augl": "Augmented Lagrangian",
          "sqp": "SQP", "cmopt": "CM-Opt", "ipopt": "IPOPT"}
 # Table I of the paper (cmc-opt.tex): dimension, time (s), violation (tolerance-scaled), cost.
@@ -70,6 +76,8 @@ def main():
                    "--json", out]
             if solver == "cmc-curvature":
                 cmd += ["--curvature", "1"]
+            if solver == "cmc-reference":
+                cmd += ["--stop", "reference"]
             if solver == "cmc" and args.trajectory:
                 cmd += ["--trajectory", args.trajectory]
             if os.path.exists(out):
@@ -82,7 +90,7 @@ def main():
                 doc = json.load(f)
             p, r = doc["problem"], doc["results"][0]
             dim = {"cmc": p["manifold_dimension"], "cmc-curvature": p["manifold_dimension"],
-                   "cmopt": p["variables"] - p["equality_rows"]}.get(solver, p["variables"])
+                   "cmc-reference": p["manifold_dimension"], "cmopt": p["variables"] - p["equality_rows"]}.get(solver, p["variables"])
             print(f"| {NAMES[solver]} | {dim} | {r['status']} | {r['iterations']} | "
                   f"{fmt(r['time_s'])} | {fmt(r['equality_violation'])} | "
                   f"{fmt(r['inequality_violation'])} | {fmt(r['equality_violation_scaled'])} | "
