@@ -38,7 +38,7 @@ using bench::ResultRow;
 
 struct Args {
   std::string solver = "cmc", json, trajectory, urdf = CMC_VISION60_URDF, guess = "feasible";
-  int threads = 1, print_level = 0, max_iter = 1000, curvature = 0;
+  int threads = 1, print_level = 0, max_iter = 1000, curvature = 0, step_qp_iterations = -1;
   double max_cpu_time = 3600.0, function_tolerance = 0.0;
   std::string retraction = "orthographic", stop = "stationarity";
   std::array<int, 4> steps{{20, 10, 20, 20}};
@@ -128,6 +128,7 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->options.constraint_curvature = a.curvature == 1;
   lm->options.max_solver_time_in_seconds = a.max_cpu_time;
   lm->retraction.mutable_options().orthographic = a.retraction == "orthographic";
+  if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
 }
 
 bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, ResultRow* row,
@@ -180,7 +181,7 @@ void Usage() {
                "                      [--max-iter N] [--max-cpu-time S] [--steps S0,S1,S2,S3]\n"
                "                      [--curvature 0|1] [--guess feasible|nearest] [--urdf FILE]\n"
                "                      [--retraction orthographic|metric] [--function-tolerance F]\n"
-               "                      [--stop stationarity|reference]\n"
+               "                      [--stop stationarity|reference] [--step-qp-iterations N]\n"
                "  --guess: each knot's first feasible iterate (default) or its nearest feasible\n"
                "    point\n"
                "  --curvature: the constraints' curvature in cmc's model (default 0: the\n"
@@ -193,6 +194,8 @@ void Usage() {
                "  --stop: cmc runs to its stationarity test (default, up to --max-iter\n"
                "    steps) or stops by the reference's rule, as CM-Opt and SQP do: 100\n"
                "    accepted steps, or a relative decrease of at most 1e-5\n"
+               "  --step-qp-iterations: the step QP's active-set iterations per step (cmc\n"
+               "    and the baselines on its LM; default 20, 0: uncapped)\n"
                "  --steps: steps per phase (stance, rear push, flight, landing; default\n"
                "    20,10,20,20: the paper's 71 knots)\n");
 }
@@ -217,6 +220,8 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--guess") a->guess = v, ok = a->guess == "feasible" || a->guess == "nearest";
     else if (k == "--retraction")
       a->retraction = v, ok = a->retraction == "orthographic" || a->retraction == "metric";
+    else if (k == "--step-qp-iterations")
+      ok = integer(&a->step_qp_iterations);
     else if (k == "--stop")
       a->stop = v, ok = a->stop == "stationarity" || a->stop == "reference";
     else if (k == "--threads") ok = integer(&a->threads) && a->threads >= 1;
