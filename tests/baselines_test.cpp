@@ -143,6 +143,7 @@ TEST_CASE("baselines: penalty, augmented Lagrangian, SQP and CM-Opt on the half 
   SECTION("augmented Lagrangian: the minimizer, with multipliers doing what weights cannot") {
     cmc::sparse::AugmentedLagrangian m;
     m.max_rounds = 30;
+    m.lm.options.function_tolerance = 0.0;  // each round to its minimizer, not the reference's stop
     Eigen::VectorXd x = P.initial_point();
     const cmc::Summary s = m.Solve(P, &x);
     CheckStatusMatchesViolation(P, s, x);
@@ -178,6 +179,7 @@ TEST_CASE("baselines: penalty, augmented Lagrangian, SQP and CM-Opt on the half 
   SECTION("CM-Opt: on the circles at every iterate, the inequalities to O(1 / mu)") {
     cmc::sparse::CmOpt m;
     m.lm.options.max_iterations = 2000;
+    m.lm.options.function_tolerance = 0.0;  // to the minimizer, not the reference's stop
     Eigen::VectorXd x = P.initial_point();
     int iterates = 0;
     double worst_h = 0.0;
@@ -193,6 +195,27 @@ TEST_CASE("baselines: penalty, augmented Lagrangian, SQP and CM-Opt on the half 
     CHECK(worst_h <= 1e-10);
     CHECK(hc.Error(x) < 10.0 / m.mu);
   }
+}
+
+TEST_CASE("baselines: the reference's stop, the first step that lowers the cost by at most "
+          "1e-5 of it", "[baselines]") {
+  // GTSAM's default relative error tolerance, which the reference's LMs stop by (CM-Opt's
+  // LM here; the penalty and augmented-Lagrangian rounds use the same one).
+  HalfCircles hc(true, -2.0);
+  const cmc::sparse::CmOpt m;
+  Eigen::VectorXd x = hc.problem.initial_point();
+  std::vector<double> relative;  // per accepted step: (f_old - f) / |f_old|
+  const cmc::Summary s =
+      m.Solve(hc.problem, &x, [&](const cmc::IterationSummary& it, const Eigen::VectorXd&) {
+        if (it.iteration > 0)
+          relative.push_back(std::abs(it.cost_change) / std::abs(it.cost + it.cost_change));
+        return true;
+      });
+  INFO(s.FullReport());
+  REQUIRE(s.termination == cmc::TerminationType::kFunctionTolerance);
+  REQUIRE(!relative.empty());
+  CHECK(relative.back() <= 1e-5);
+  for (std::size_t k = 0; k + 1 < relative.size(); ++k) CHECK(relative[k] > 1e-5);
 }
 
 TEST_CASE("count_rejected_steps: the iteration cap counts accepted steps only when false",

@@ -193,9 +193,11 @@ void Usage() {
                "  --max-iter: cmc's LM and IPOPT (the baselines keep the reference's caps)\n"
                "  --stop: cmc runs to its stationarity test (default, up to --max-iter\n"
                "    steps) or stops by the reference's rule, as CM-Opt and SQP do: 100\n"
-               "    accepted steps, or a relative decrease of at most 1e-5\n"
+               "    accepted steps (--max-iter is then ignored), or a step that lowers the\n"
+               "    cost by at most 1e-5 of it (or F of it, with --function-tolerance F > 0)\n"
                "  --step-qp-iterations: the step QP's active-set iterations per step (cmc\n"
-               "    and the baselines on its LM; default 20, 0: uncapped)\n"
+               "    and the baselines on its LM; default 20; 0: the QP's own cap,\n"
+               "    3 (rows + variables) + 10)\n"
                "  --steps: steps per phase (stance, rear push, flight, landing; default\n"
                "    20,10,20,20: the paper's 71 knots)\n");
 }
@@ -208,7 +210,7 @@ bool Parse(int argc, char** argv, Args* a) {
     char* end = nullptr;
     const auto integer = [&](int* out) {
       const long n = std::strtol(v, &end, 10);
-      if (*end != '\0' || n < 0) return false;
+      if (end == v || *end != '\0' || n < 0 || n > 1000000000L) return false;
       *out = static_cast<int>(n);
       return true;
     };

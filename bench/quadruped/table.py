@@ -61,6 +61,9 @@ def main():
     args = ap.parse_args()
     if not os.path.exists(args.binary):
         sys.exit(f"table.py: {args.binary} not found (build the quadruped_jump target)")
+    unknown = [s for s in args.solvers.split(",") if s not in NAMES]
+    if unknown:
+        sys.exit(f"table.py: unknown solver(s) {', '.join(unknown)}; known: {', '.join(NAMES)}")
 
     print("| method | dimension | status | iterations | time_s | equality violation (SI) | "
           "inequality violation (SI) | equality / tol | inequality / tol | "
