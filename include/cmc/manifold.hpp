@@ -385,7 +385,11 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
   template <class MuVec>
   void InequalityMultipliers(const Frame& frame, int row, MuVec* mu) const {
     if constexpr (kNumInequalities != 0) {
-      mu->segment(row, num_inequalities_).setZero();
+      // Plain loops over the compile-time count where there is one, here and below: GCC 12
+      // warns (-Wstringop-overflow, -Warray-bounds) on Eigen's vectorized setZero of a
+      // run-time segment of a 1-vector.
+      const int ng = kNumInequalities != Dynamic ? kNumInequalities : num_inequalities_;
+      for (int i = 0; i < ng; ++i) (*mu)[row + i] = 0.0;
       for (int k = 0; k < frame.cone_multipliers.size(); ++k)
         (*mu)[row + frame.active[k]] = frame.cone_multipliers[k];
     } else {
@@ -398,11 +402,10 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
   template <class NuVec>
   void EqualityMultipliers(const Frame& frame, int row, NuVec* nu) const {
     if constexpr (kNumEqualities != 0) {
-      if (frame.equality_multipliers.size() == num_equalities_) {
-        nu->segment(row, num_equalities_) = frame.equality_multipliers;
-      } else {
-        nu->segment(row, num_equalities_).setZero();
-      }
+      const int nh = kNumEqualities != Dynamic ? kNumEqualities : num_equalities_;
+      const bool known = frame.equality_multipliers.size() == nh;
+      for (int i = 0; i < nh; ++i)
+        (*nu)[row + i] = known ? frame.equality_multipliers[i] : 0.0;
     } else {
       (void)frame, (void)row, (void)nu;
     }

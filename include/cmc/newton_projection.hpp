@@ -764,7 +764,7 @@ class NewtonProjection {
     if (null.empty()) return Restoration::kStationary;
     // The k-th perturbation starts at the k-th candidate, so that it does not repeat the last.
     for (int attempt = 0; attempt < null.kCandidates; ++attempt) {
-      Point p;
+      Point p = Point::Zero(s->y.size());  // (Direction fills it; GCC cannot see that)
       if (!null.Direction((*perturbations + attempt) % null.kCandidates, descent, &p)) continue;
       const Point trial = s->y + (kPerturbation * scale) * p;
       typename M::EqualityValues h;
