@@ -133,18 +133,15 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
 
 bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, ResultRow* row,
               std::string*) {
-  cmc::sparse::LevenbergMarquardt lm;
+  // The reference's CMC-Opt stops as GTSAM's LM does by default (quadruped-spec section 4),
+  // as the baselines here do: the LM of their rounds, internal::InnerLm, with their 100 steps.
+  const bool reference = a.stop == "reference";
+  cmc::sparse::LevenbergMarquardt lm =
+      reference ? cmc::sparse::internal::InnerLm(100) : cmc::sparse::LevenbergMarquardt{};
   Configure(a, &lm);
-  lm.options.max_iterations = a.max_iter;
-  lm.options.function_tolerance = a.function_tolerance;
-  if (a.stop == "reference") {
-    // The reference's CMC-Opt stops as GTSAM's LM does by default (quadruped-spec section 4),
-    // as the CM-Opt and SQP rows here do: 100 iterations counted as accepted steps (GTSAM
-    // counts linearizations), or an accepted step that lowers the cost by at most 1e-5 of it.
-    lm.options.max_iterations = 100;
-    lm.options.count_rejected_steps = false;
-    if (a.function_tolerance == 0.0) lm.options.function_tolerance = 1e-5;
-  }
+  if (!reference) lm.options.max_iterations = a.max_iter;
+  if (!reference || a.function_tolerance > 0.0)
+    lm.options.function_tolerance = a.function_tolerance;
   bench::RunSparse("cmc", lm, jump.problem, jump.tolerances, x, a.print_level, a.threads, row);
   row->extra.insert(row->extra.end(), {{"stop", Quote(a.stop)}});
   return true;

@@ -28,7 +28,7 @@ import tempfile
 
 ALL = "cmc-reference,cmc,penalty,augl,sqp,cmopt,ipopt"
 # cmc-reference: cmc with the reference's stopping rule (--stop reference), the rule the
-# CM-Opt and SQP rows stop by: 100 accepted steps or a relative decrease of 1e-5.
+# baselines' LMs stop by: 100 accepted steps or a relative decrease of 1e-5.
 # cmc: cmc run on to its stationarity test (the library's stopping rule).
 # cmc-curvature: cmc with the constraints' curvature in its model (--curvature 1).
 NAMES = {"cmc-reference": "CMC-Opt (cmc, the reference's stopping rule)",
@@ -92,8 +92,9 @@ def main():
             with open(out) as f:
                 doc = json.load(f)
             p, r = doc["problem"], doc["results"][0]
-            dim = {"cmc": p["manifold_dimension"], "cmc-curvature": p["manifold_dimension"],
-                   "cmc-reference": p["manifold_dimension"], "cmopt": p["variables"] - p["equality_rows"]}.get(solver, p["variables"])
+            dim = (p["manifold_dimension"] if solver.startswith("cmc")
+                   else p["variables"] - p["equality_rows"] if solver == "cmopt"
+                   else p["variables"])
             print(f"| {NAMES[solver]} | {dim} | {r['status']} | {r['iterations']} | "
                   f"{fmt(r['time_s'])} | {fmt(r['equality_violation'])} | "
                   f"{fmt(r['inequality_violation'])} | {fmt(r['equality_violation_scaled'])} | "
