@@ -512,6 +512,108 @@ TEST_CASE("sparse split: fill-reducing elimination order, the rows' own order fo
   CHECK(sum_late >= 3);    // 5 of 18 measured
 }
 
+TEST_CASE("sparse split: a matrix of the last one's pattern is refactored on its pivots") {
+  std::mt19937 rng(43);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  const double rank = cmc::Tolerances{}.rank;
+  // A split is what the header promises: J Z = 0 with Z(nonbasic, :) = I, SolveBasic solves
+  // J d = rhs on the basic variables, SolveTransposeBasic inverts J^T on its range. With the
+  // pivots of a fresh split, the same numbers exactly (== lets the signed zeros a structural
+  // zero can leave pass; no non-zero may differ).
+  int kept_other = 0, kept_same = 0, searched_again = 0;
+  bool perturbing = false;
+  const auto check_split = [&](cmc::sparse::VariableReduction& a, const SparseRows& J) {
+    const std::vector<int> previous_basic = a.basic();
+    const long r0 = a.refactorizations(), f0 = a.factorizations();
+    cmc::sparse::VariableReduction b;
+    REQUIRE(a.Compute(J, rank) == b.Compute(J, rank));
+    const bool refactored = a.refactorizations() > r0;
+    if (perturbing && f0 > 0 && !refactored) ++searched_again;
+    CHECK(a.dependent_row() == b.dependent_row());
+    if (!a.ok()) return;
+    if (refactored) CHECK(a.basic() == previous_basic);
+    Eigen::MatrixXd Za, Zb;
+    a.NullSpace(&Za);
+    b.NullSpace(&Zb);
+    CHECK((J * Za).norm() <= 1e-12 * (1.0 + Za.norm()) * (1.0 + J.norm()));
+    for (int t = 0; t < a.tangent_size(); ++t)
+      CHECK(Za.row(a.nonbasic()[static_cast<std::size_t>(t)]).isApprox(
+          Eigen::RowVectorXd::Unit(a.tangent_size(), t)));
+    const Eigen::VectorXd rhs = RandomVector(static_cast<int>(J.rows()), rng);
+    Eigen::VectorXd da, db, na, nb;
+    a.SolveBasic(rhs, &da);
+    b.SolveBasic(rhs, &db);
+    CHECK((J * da - rhs).norm() <= 1e-11 * (1.0 + da.norm()) * (1.0 + J.norm()));
+    const Eigen::VectorXd nu0 = RandomVector(static_cast<int>(J.rows()), rng);
+    a.SolveTransposeBasic(Eigen::VectorXd(J.transpose() * nu0), &na);
+    b.SolveTransposeBasic(Eigen::VectorXd(J.transpose() * nu0), &nb);
+    CHECK((na - nu0).norm() <= 1e-9 * (1.0 + nu0.norm()));
+    if (a.basic() == b.basic()) {
+      ++kept_same;
+      CHECK(a.order() == b.order());
+      CHECK((Za.array() == Zb.array()).all());
+      CHECK((da.array() == db.array()).all());
+      CHECK((na.array() == nb.array()).all());
+    } else if (refactored) {
+      ++kept_other;
+    }
+  };
+  for (int trial = 0; trial < 4; ++trial) {
+    const int m = 40 + 10 * trial, n = m + 15;
+    SparseRows J = RandomSparseRows(m, n, 3, /*dense_first=*/trial % 2 == 1, rng);
+    // Row 1 on row 0's pattern (for a dependent pair below), and stored zeros in the pattern.
+    {
+      std::vector<Eigen::Triplet<double>> t;
+      for (int k = 0; k < m; ++k)
+        for (SparseRows::InnerIterator it(J, k); it; ++it)
+          if (k != 1) t.emplace_back(k, static_cast<int>(it.col()), it.value());
+      for (SparseRows::InnerIterator it(J, 0); it; ++it)
+        t.emplace_back(1, static_cast<int>(it.col()), 0.5 + std::abs(unit(rng)));
+      t.emplace_back(1, 1, 3.0);
+      J.setFromTriplets(t.begin(), t.end());
+      J.makeCompressed();
+    }
+    SparseRows J0 = J;
+    for (Eigen::Index p = 0; p < J0.nonZeros(); p += 7) J0.valuePtr()[p] = 0.0;
+    cmc::sparse::VariableReduction red;
+    check_split(red, J0);
+    // Small changes keep the pivots, large ones and stored zeros turning non-zero may not:
+    // then the search runs again.
+    perturbing = true;
+    for (double size : {1e-9, 1e-4, 1e-2, 0.3, 1.0, 3.0}) {
+      for (int rep = 0; rep < 3; ++rep) {
+        SparseRows Jt = J0;
+        for (Eigen::Index p = 0; p < Jt.nonZeros(); ++p) {
+          double& v = Jt.valuePtr()[p];
+          v += size * unit(rng) * (v == 0.0 && rep == 2 ? 1.0 : v);
+        }
+        INFO("trial " << trial << " size " << size << " rep " << rep);
+        check_split(red, Jt);
+      }
+    }
+    perturbing = false;
+    // A dependent pair on the same pattern (row 1 = 2 row 0), a non-finite entry, then a good
+    // matrix again: each with a fresh split's status.
+    SparseRows D = J;
+    for (Eigen::Index p = D.outerIndexPtr()[1]; p < D.outerIndexPtr()[2]; ++p) {
+      const int col = D.innerIndexPtr()[p];
+      D.valuePtr()[p] = 2.0 * J.coeff(0, col);
+    }
+    SparseRows N = J;
+    N.valuePtr()[N.nonZeros() / 2] = std::numeric_limits<double>::quiet_NaN();
+    for (const SparseRows* M : {&J, &D, &J, &N, &J}) check_split(red, *M);
+    CHECK(red.status() == cmc::sparse::ReductionStatus::kOk);
+    cmc::sparse::VariableReduction probe;
+    CHECK(probe.Compute(D, rank) == cmc::sparse::ReductionStatus::kRankDeficient);
+    CHECK(probe.Compute(N, rank) == cmc::sparse::ReductionStatus::kNonFinite);
+  }
+  // Every path ran: pivots kept that a search also takes, pivots kept that it would not, and
+  // searches after a pivot fell below the threshold.
+  CHECK(kept_same >= 20);
+  CHECK(kept_other >= 3);
+  CHECK(searched_again >= 3);
+}
+
 // ------------------------------------------------------------------------------ the frame
 
 TEST_CASE("sparse frame: same tangent space, active set and cone as the dense path") {

@@ -10,7 +10,9 @@ the reference's rule, as CM-Opt and SQP are, `cmc` cmc run on to its stationarit
 `cmc-curvature` adds a row with the constraints' curvature in the model, the library's default),
 status, iterations, time, the final equality and inequality violations in SI units (largest
 row) and over the tolerances (the paper's measure: 2-norms of the rows divided by their
-tolerances), the largest violation over the iterates, and the cost. Then the paper's rows.
+tolerances), the largest violation over the iterates, and the cost. The last column is the
+time cmc took (in the first cmc row's run) to reach, at a feasible iterate, a cost at most the
+row's own: what a method's result is worth in cmc's time. Then the paper's rows.
 
     python3 bench/quadruped/table.py --max-time 900
     python3 bench/quadruped/table.py --solvers cmc,ipopt --threads 2 --trajectory jump.csv
@@ -48,6 +50,17 @@ def fmt(v, spec=".3g"):
     return "-" if v is None else format(v, spec)
 
 
+def time_to(history, cost):
+    """When cmc's recorded iterates (all feasible: quadruped_jump checks each) first reached a
+    cost at most `cost`: "t s (iteration k)", or "not reached"."""
+    if history is None or cost is None:
+        return "-"
+    for k, t, c in history:
+        if c <= cost:
+            return f"{t:.3g} s (iteration {k})"
+    return "not reached"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -67,8 +80,9 @@ def main():
 
     print("| method | dimension | status | iterations | time_s | equality violation (SI) | "
           "inequality violation (SI) | equality / tol | inequality / tol | "
-          "max iterate violation | cost |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "max iterate violation | cost | cmc's time to this cost |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    history = None  # the first cmc row's [iteration, time_s, cost] per iterate
     with tempfile.TemporaryDirectory() as tmp:
         work = args.out or tmp
         os.makedirs(work, exist_ok=True)
@@ -95,11 +109,14 @@ def main():
             dim = (p["manifold_dimension"] if solver.startswith("cmc")
                    else p["variables"] - p["equality_rows"] if solver == "cmopt"
                    else p["variables"])
+            if solver.startswith("cmc") and history is None:
+                history = r.get("history")
             print(f"| {NAMES[solver]} | {dim} | {r['status']} | {r['iterations']} | "
                   f"{fmt(r['time_s'])} | {fmt(r['equality_violation'])} | "
                   f"{fmt(r['inequality_violation'])} | {fmt(r['equality_violation_scaled'])} | "
                   f"{fmt(r['inequality_violation_scaled'])} | "
-                  f"{fmt(r['max_iterate_violation'])} | {fmt(r['cost'], '.6g')} |", flush=True)
+                  f"{fmt(r['max_iterate_violation'])} | {fmt(r['cost'], '.6g')} | "
+                  f"{time_to(history, r['cost'])} |", flush=True)
     print()
     print("The paper's Table I (machine not stated; violation tolerance-scaled, 0 below 1e-8):")
     print()

@@ -59,7 +59,8 @@ namespace cmc::sparse {
 
 /// Options of the linearization that are not tolerances.
 struct FrameOptions {
-  // Threshold partial pivoting of the LU (|L| <= 1 / pivot_threshold); in (0, 1].
+  // Threshold partial pivoting of the LU (|L| <= 1 / pivot_threshold, 10 / pivot_threshold
+  // for a pivot kept by a refactorization: cmc/sparse/variable_reduction.hpp); in (0, 1].
   double pivot_threshold = 0.1;
   // Cholesky-QR passes for B: 2 gives B^T B = I to round-off (what drivers get); 1 leaves
   // |B^T B - I| ~ eps cond(Z)^2 (1e-12 at knot size) for half the dense work, which the

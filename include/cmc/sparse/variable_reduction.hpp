@@ -25,8 +25,17 @@
 // (threshold partial pivoting: |L| <= 1 / pivot_threshold, which bounds the growth and keeps
 // J_B well conditioned), the variable that appears in the fewest constraints not yet
 // eliminated wins (a Markowitz count on the original pattern): it spreads the least fill into
-// later columns. Ties go to the larger entry, then to the lower index, so the split is a
-// deterministic function of J.
+// later columns. Ties go to the larger entry, then to the lower index.
+//
+// Refactorization. A matrix with the previous one's pattern is factored on the previous pivot
+// sequence: its structure (fill included) is computed once per sequence, and the numeric pass
+// is the same left-looking elimination without the pivot search, the heap and the sorts
+// (3-5x cheaper at knot size). It keeps a pivot as long as it stays within a tenth of the
+// threshold (|L| <= 10 / pivot_threshold); at the first step where one does not, at a failed
+// rank test or a non-finite entry, the full factorization runs and chooses anew. So the
+// split is a deterministic function of J and of the splits this object computed before
+// (each component's frames own theirs, so a solve's iterates do not depend on the thread
+// count), and a fresh object gives the search's split.
 //
 // Elimination order. The constraints are eliminated in a fill-reducing order: an approximate
 // minimum degree ordering (Eigen's AMDOrdering) of the pattern of J J^T, whose Cholesky factor
@@ -47,7 +56,8 @@
 // ones", whatever the elimination order.
 //
 // Storage is reused across Compute calls: after the first factorization of a given pattern the
-// vectors keep their capacity, and a refactorization allocates nothing unless fill grows.
+// vectors keep their capacity, and a refactorization allocates nothing unless its structure
+// outgrows them.
 #pragma once
 
 #include <algorithm>
@@ -83,9 +93,25 @@ class VariableReduction {
 
   /// Factors J^T (J: m x n, rows = constraints). pivot_threshold in (0, 1].
   ReductionStatus Compute(const SparseRows& J, double rank_tol, double pivot_threshold = 0.1) {
-    UpdateOrder(J);
+    const bool same_pattern = UpdateOrder(J);
+    if (same_pattern && replay_ready_ && pivot_threshold == replay_threshold_ &&
+        Replay(J, rank_tol, pivot_threshold)) {
+      ++refactorizations_;
+      return status_;
+    }
+    replay_ready_ = false;
     natural_steps_ = false;
+    ++factorizations_;
     const ReductionStatus s = Factor(J, rank_tol, pivot_threshold, order_);
+    if (s == ReductionStatus::kOk) {
+      // The structure of this pivot sequence, and the values again on it (the same numbers:
+      // see the header), so that the next matrix with J's pattern takes the short path.
+      Symbolic(J);
+      replay_threshold_ = pivot_threshold;
+      replay_ready_ = Replay(J, rank_tol, pivot_threshold);
+      if (!replay_ready_) Factor(J, rank_tol, pivot_threshold, order_);  // (rank-test round-off)
+      return status_;
+    }
     if (s != ReductionStatus::kRankDeficient || m_ > n_ || identity_order_) return s;
     // Confirm in the rows' own order (see the header): that result is the one reported.
     natural_.resize(static_cast<std::size_t>(m_));
@@ -106,9 +132,14 @@ class VariableReduction {
   const std::vector<int>& basic() const { return pivot_row_; }
   const std::vector<int>& order() const { return natural_steps_ ? natural_ : order_; }
   const std::vector<int>& nonbasic() const { return nonbasic_; }
-  /// Entries of L (fill included), for the record.
+  /// Entries of L and U (fill included, structural zeros of the pivot sequence too), for the
+  /// record.
   int l_nonzeros() const { return static_cast<int>(l_row_.size()); }
   int u_nonzeros() const { return static_cast<int>(u_step_.size()) + m_; }
+  /// Compute calls that refactored on the previous pivot sequence (see the header), and those
+  /// that searched for pivots.
+  long refactorizations() const { return refactorizations_; }
+  long factorizations() const { return factorizations_; }
 
  private:
   // The factorization with the constraints taken in the order `order` (step k eliminates
@@ -117,6 +148,7 @@ class VariableReduction {
                          const std::vector<int>& order) {
     m_ = static_cast<int>(J.rows());
     n_ = static_cast<int>(J.cols());
+    structural_ = false;
     status_ = ReductionStatus::kOk;
     dependent_ = -1;
     l_start_.assign(1, 0);
@@ -236,6 +268,123 @@ class VariableReduction {
     return status_;
   }
 
+  // The structure of L and U for the pivot sequence of the last Factor, with no entry dropped
+  // for being numerically zero: what any matrix of J's pattern fills in on these pivots.
+  // Column k of L: the rows of the pattern not pivoted by step k, increasing; column k of U:
+  // the earlier steps that reach it, increasing (the order Factor applies them in).
+  void Symbolic(const SparseRows& J) {
+    const int* outer = J.outerIndexPtr();
+    const int* inner = J.innerIndexPtr();
+    sl_start_.assign(1, 0);
+    sl_row_.clear();
+    su_start_.assign(1, 0);
+    su_step_.clear();
+    for (int k = 0; k < m_; ++k) {
+      const int row = order_[At(k)];
+      heap_.clear();
+      for (int p = outer[row]; p < End(J, row); ++p) {
+        const int i = inner[p];
+        if (mark_[At(i)]) continue;
+        Touch(i);
+        if (step_of_[At(i)] >= 0 && step_of_[At(i)] < k) PushStep(step_of_[At(i)]);
+      }
+      while (!heap_.empty()) {
+        std::pop_heap(heap_.begin(), heap_.end(), std::greater<int>());
+        const int j = heap_.back();
+        heap_.pop_back();
+        su_step_.push_back(j);
+        for (int p = sl_start_[At(j)]; p < sl_start_[At(j) + 1]; ++p) {
+          const int i = sl_row_[At(p)];
+          if (mark_[At(i)]) continue;
+          Touch(i);
+          if (step_of_[At(i)] >= 0 && step_of_[At(i)] < k) PushStep(step_of_[At(i)]);
+        }
+      }
+      su_start_.push_back(static_cast<int>(su_step_.size()));
+      l_rows_.clear();
+      for (int i : pattern_)
+        if (step_of_[At(i)] < 0 || step_of_[At(i)] > k) l_rows_.push_back(i);
+      std::sort(l_rows_.begin(), l_rows_.end());
+      sl_row_.insert(sl_row_.end(), l_rows_.begin(), l_rows_.end());
+      sl_start_.push_back(static_cast<int>(sl_row_.size()));
+      for (int i : pattern_) mark_[At(i)] = 0;
+      pattern_.clear();
+    }
+    structural_ = false;
+  }
+
+  // The numeric factorization on the recorded pivots and structure: Factor's arithmetic in
+  // Factor's order, without its searches (no heap, no pattern bookkeeping, no pivot search, no
+  // sort). It gives up (false; the factors are then undefined until Factor runs) at a step
+  // where the recorded pivot is no longer within the threshold of its column's largest entry,
+  // at a failed rank test and at a non-finite entry, so that its factors obey Factor's bounds
+  // and every failure is reported by Factor.
+  bool Replay(const SparseRows& J, double rank_tol, double pivot_threshold) {
+    if (static_cast<int>(J.rows()) != m_ || static_cast<int>(J.cols()) != n_) return false;
+    if (!structural_) {
+      l_start_ = sl_start_;
+      l_row_ = sl_row_;
+      u_start_ = su_start_;
+      u_step_ = su_step_;
+      structural_ = true;
+    }
+    l_val_.resize(l_row_.size());
+    u_val_.resize(u_step_.size());
+    const int* outer = J.outerIndexPtr();
+    const int* inner = J.innerIndexPtr();
+    const double* value = J.valuePtr();
+    for (int k = 0; k < m_; ++k) {
+      const int row = order_[At(k)];
+      const int pivot = pivot_row_[At(k)];
+      double norm2 = 0.0;
+      bool finite = true;
+      for (int p = outer[row]; p < End(J, row); ++p) {
+        finite = finite && std::isfinite(value[p]);
+        x_[At(inner[p])] += value[p];
+        norm2 += value[p] * value[p];
+      }
+      for (int q = u_start_[At(k)]; q < u_start_[At(k) + 1]; ++q) {
+        const int j = u_step_[At(q)];
+        const double v = x_[At(pivot_row_[At(j)])];
+        u_val_[At(q)] = v;
+        if (v == 0.0) continue;
+        for (int p = l_start_[At(j)]; p < l_start_[At(j) + 1]; ++p)
+          x_[At(l_row_[At(p)])] -= l_val_[At(p)] * v;
+      }
+      const int l0 = l_start_[At(k)], l1 = l_start_[At(k) + 1];
+      double largest = std::abs(x_[At(pivot)]), rest2 = largest * largest;
+      for (int p = l0; p < l1; ++p) {
+        const double a = std::abs(x_[At(l_row_[At(p)])]);
+        largest = std::max(largest, a);
+        rest2 += a * a;
+      }
+      // Factor's rank test, and the recorded pivot within kKeepPivot times the threshold of
+      // the largest candidate (|L| <= 1 / (kKeepPivot pivot_threshold)).
+      const bool keep = finite && std::isfinite(rest2) &&
+                        std::sqrt(rest2) > rank_tol * std::sqrt(norm2) &&
+                        std::abs(x_[At(pivot)]) >= kKeepPivot * pivot_threshold * largest;
+      if (!keep) {
+        ClearStep(k);
+        return false;
+      }
+      const double diag = x_[At(pivot)];
+      u_diag_[At(k)] = diag;
+      for (int p = l0; p < l1; ++p) l_val_[At(p)] = x_[At(l_row_[At(p)])] / diag;
+      ClearStep(k);
+    }
+    status_ = ReductionStatus::kOk;
+    dependent_ = -1;
+    natural_steps_ = false;
+    return true;
+  }
+  // x = 0 over step k's structure: its pivot, its L rows and the pivots of its U steps.
+  void ClearStep(int k) {
+    x_[At(pivot_row_[At(k)])] = 0.0;
+    for (int p = l_start_[At(k)]; p < l_start_[At(k) + 1]; ++p) x_[At(l_row_[At(p)])] = 0.0;
+    for (int q = u_start_[At(k)]; q < u_start_[At(k) + 1]; ++q)
+      x_[At(pivot_row_[At(u_step_[At(q)])])] = 0.0;
+  }
+
  public:
   /// Z = P^T [-J_B^-1 J_N; I]: n x (n - m), J Z = 0, Z(nonbasic[t], t) = 1 and the other
   /// non-basic rows zero. Needs ok(). (Not const: it uses the object's row-major scratch.)
@@ -253,7 +402,8 @@ class VariableReduction {
     for (int k = m_ - 1; k >= 0; --k) {
       for (int p = l_start_[At(k)]; p < l_start_[At(k) + 1]; ++p) {
         const int s = step_of_[At(l_row_[At(p)])];
-        if (s >= 0) X_.row(k) -= l_val_[At(p)] * X_.row(s);
+        // (A refactorization's structure holds exact zeros: their row updates are no-ops.)
+        if (s >= 0 && l_val_[At(p)] != 0.0) X_.row(k) -= l_val_[At(p)] * X_.row(s);
       }
     }
     Z->setZero(n_, d);
@@ -311,8 +461,14 @@ class VariableReduction {
 
  private:
   static std::size_t At(int i) { return static_cast<std::size_t>(i); }
+  // A refactorization keeps a pivot down to this fraction of the threshold a search applies
+  // (hysteresis): at the search's own threshold, 1,933 of 5,414 refactorizations of a
+  // quadruped solve gave up, at a tenth 656 of 9,821 (and the linearizations took 45 ms
+  // instead of 55 ms; `quadruped_jump --solver cmc --stop reference --threads 2`).
+  static constexpr double kKeepPivot = 0.1;
   // order_ = the AMD order of J J^T's pattern, recomputed only when J's pattern changes.
-  void UpdateOrder(const SparseRows& J) {
+  // True when J's pattern is the one of the previous call.
+  bool UpdateOrder(const SparseRows& J) {
     const int m = static_cast<int>(J.rows());
     const int* outer = J.outerIndexPtr();
     const int* inner = J.innerIndexPtr();
@@ -323,7 +479,7 @@ class VariableReduction {
       same = e - b == order_outer_[At(k + 1)] - order_outer_[At(k)] &&
              std::equal(inner + b, inner + e, order_inner_.begin() + order_outer_[At(k)]);
     }
-    if (same) return;
+    if (same) return true;
     order_cols_ = static_cast<int>(J.cols());
     order_outer_.assign(1, 0);
     order_inner_.clear();
@@ -350,6 +506,7 @@ class VariableReduction {
       for (int k = 0; k < m; ++k) order_[At(k)] = k;
     }
     for (int k = 0; k < m; ++k) identity_order_ = identity_order_ && order_[At(k)] == k;
+    return false;
   }
   static int End(const SparseRows& J, int k) {
     return J.isCompressed() ? J.outerIndexPtr()[k + 1]
@@ -395,6 +552,11 @@ class VariableReduction {
   std::vector<int> order_, natural_, order_outer_, order_inner_;
   int order_cols_ = -1;
   bool identity_order_ = true, natural_steps_ = false;
+  // The structure of the last successful Factor's pivot sequence (Symbolic), and whether l_*/u_* hold that structure (Replay) or Factor's own.
+  std::vector<int> sl_start_, sl_row_, su_start_, su_step_;
+  bool replay_ready_ = false, structural_ = false;
+  double replay_threshold_ = 0.0;
+  long refactorizations_ = 0, factorizations_ = 0;
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> X_;
 };
 
