@@ -104,14 +104,18 @@ inline Fields ViolationFields(const Violations& v) {
 /// Runs one of cmc's sparse solvers (the LM or a baseline built on it) from *x; every iterate
 /// is checked with the problem's own MaxViolation in the callback (which adds one constraint
 /// evaluation per iterate to the measured time). print_level > 0 prints a line per iteration.
+/// The row's "history" is [iteration, time_s, cost] per iterate.
 template <class Solver>
 void RunSparse(const char* name, const Solver& solver, const cmc::Problem& problem,
                const std::vector<double>& tolerances, Eigen::VectorXd* x, int print_level,
                int threads, ResultRow* row) {
   double worst = 0.0;
+  std::string history = "[";
   const cmc::Summary s =
       solver.Solve(problem, x, [&](const cmc::IterationSummary& it, const Eigen::VectorXd& xi) {
         worst = std::max(worst, problem.MaxViolation(xi));
+        history += (history.size() > 1 ? ",[" : "[") + std::to_string(it.iteration) + "," +
+                   Number(it.time_s) + "," + Number(it.cost) + "]";
         if (print_level > 0) {
           std::printf("%4d  cost %.9e  |grad| %.3e  step %.3e  damping %.2e  active %d  "
                       "retraction iterations %d  %.3f s\n",
@@ -139,7 +143,8 @@ void RunSparse(const char* name, const Solver& solver, const cmc::Problem& probl
                      {"inexact_retractions", std::to_string(s.inexact_retractions)},
                      {"active_inequalities", std::to_string(s.active_set.size())},
                      {"tangent_dimension", std::to_string(s.tangent_dimension)},
-                     {"message", Quote(s.message)}});
+                     {"message", Quote(s.message)},
+                     {"history", history + "]"}});
 }
 
 /// The row of an IPOPT run (bench/chain/ipopt_adapter.hpp's IpoptRun; a template so that this

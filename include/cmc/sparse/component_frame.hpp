@@ -20,7 +20,7 @@
 // QR of Z, done twice (CholeskyQR2: the second pass removes the eps cond(Z)^2 loss of the
 // first, and its Gram certifies the result). Measured at a 24-link planar knot (N = 421,
 // m = 349 or 373, n = 72 or 48; tests/sparse_component_test.cpp "[timing]", 2 loaded cores):
-// LU 0.23-0.35 ms, Z 0.07-0.11 ms, CholeskyQR2 0.4-0.5 ms (n = 48) and 0.8-1.0 ms (n = 72),
+// LU 0.23-0.35 ms (0.10 ms refactored on the last pivots), Z 0.07-0.11 ms, CholeskyQR2 0.4-0.5 ms (n = 48) and 0.8-1.0 ms (n = 72),
 // the whole Linearize 0.9-2.0 ms; a dense Householder QR of J_h^T with its thin Q costs
 // 7.6-10.7 ms on the same runs (5-7x more). The O(N n^2) Gram products are the largest part;
 // they are blocked by 64 rows (TransposeProduct), 4-5x faster here than one Eigen product.
