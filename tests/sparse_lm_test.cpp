@@ -303,6 +303,61 @@ TEST_CASE("sparse LM: any number of threads gives bitwise the same solve", "[spa
   }
 }
 
+TEST_CASE("sparse LM: steps whose retraction fails, the same for any number of threads",
+          "[sparse][lm]") {
+  // 40 components, in three of the retraction's groups of 16. A retraction of two Newton
+  // iterations and no chord fails on all but short steps, so many steps are rejected after
+  // the first group; which components were retracted must not depend on the thread count.
+  cmc::Problem problem;
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> u(-2.0, 2.0);
+  std::vector<cmc::Variable<2>> p;
+  for (int i = 0; i < 40; ++i) {
+    const double a = 0.5 + 0.05 * i;
+    p.push_back(problem.AddVariable<2>(Vector<2>(-std::cos(a), std::sin(a))));
+    REQUIRE(problem.AddEquality(OnCircle{}, p.back()).ok());
+    REQUIRE(problem.AddInequality(Upper{}, p.back()).ok());
+    REQUIRE(problem.AddCost(Pull{Vector<2>(u(rng), u(rng))}, 1.0, p.back()).ok());
+    if (i > 0) REQUIRE(problem.AddCost(Spring{}, 0.5, p[p.size() - 2], p.back()).ok());
+  }
+  REQUIRE(problem.Finalize());
+  REQUIRE(problem.num_components() == 40);
+  cmc::sparse::ComponentProjection::Options short_retraction;
+  short_retraction.max_iterations = 2;
+  short_retraction.orthographic = false;
+  short_retraction.curvature = false;
+  std::vector<Eigen::VectorXd> xs;
+  std::vector<cmc::Summary> ss;
+  std::vector<std::vector<int>> inner;
+  for (int threads : {1, 2, 3}) {
+    Eigen::VectorXd x = problem.initial_point();
+    cmc::sparse::LevenbergMarquardt lm;
+    lm.num_threads = threads;
+    lm.options.max_iterations = 40;
+    lm.retraction = cmc::sparse::ComponentProjection(short_retraction);
+    double worst = 0.0;
+    inner.emplace_back();
+    ss.push_back(lm.Solve(problem, &x, [&](const cmc::IterationSummary& it,
+                                           const Eigen::VectorXd& xi) {
+      worst = std::max(worst, problem.MaxViolation(xi));
+      inner.back().push_back(it.retraction_iterations);
+    }));
+    INFO(ss.back().FullReport());
+    CHECK(ss.back().IsSolutionUsable());
+    CHECK(ss.back().iterations > 0);
+    CHECK(worst <= lm.options.tolerances.feasibility);
+    CHECK(ss.back().failed_retractions > 0);
+    xs.push_back(x);
+  }
+  for (std::size_t k = 1; k < xs.size(); ++k) {
+    CHECK(ss[k].iterations == ss[0].iterations);
+    CHECK(ss[k].failed_retractions == ss[0].failed_retractions);
+    CHECK(ss[k].final_cost == ss[0].final_cost);
+    CHECK(inner[k] == inner[0]);  // the inner iterations of every step, failed tries included
+    CHECK((xs[k].array() == xs[0].array()).all());
+  }
+}
+
 TEST_CASE("sparse LM: bad input and empty sets get statuses", "[sparse][lm][hard]") {
   SECTION("an empty component: the start cannot be made feasible") {
     Chain3 c;

@@ -40,7 +40,8 @@
 //
 // Threads: num_threads > 1 linearizes, projects onto the cones and retracts the components in
 // parallel (cmc/sparse/parallel.hpp); every result is combined in component order, so the
-// answer is bitwise the same for any num_threads.
+// answer is bitwise the same for any num_threads. (A step's retraction stops after the first
+// group of 16 components in which one fails; the groups are fixed, so this holds too.)
 //
 // Active set and multipliers in the Summary: an inequality of component c, row i of its g, has
 // the index (number of inequality rows of components 0..c-1) + i; an equality row likewise
@@ -330,24 +331,47 @@ class SparseSubproblem {
     return tAt > 0.0 ? tt * tt / (2.0 * tAt) : std::numeric_limits<double>::infinity();
   }
 
+  // The components are retracted in waves of kRetractionWave (in parallel within a wave), and
+  // a wave in which one fails ends the step: one failure rejects it, so the later components'
+  // work would be thrown away. The waves do not depend on the thread count, so neither do the
+  // components that were retracted (nor anything they leave in their workspaces). On the
+  // quadruped jump, CM-Opt's first step failed in every component at the retraction's
+  // iteration cap, which took 6.9 s of its 8.3 s.
+  static constexpr int kRetractionWave = 16;
+
   RetractionResult Retract() {
     const int C = problem_.num_components();
     y_ = *x_;
-    ParallelFor(C, threads_, [&](int c) {
-      const ComponentFrame& F = frames_[At(c)];
-      const Eigen::VectorXd v = ToAmbient(F, theta_.segment(offset_[At(c)], size_[At(c)]));
-      Eigen::VectorXd& y = moved_[At(c)];
-      results_[At(c)] = policy_.Retract(problem_, F, v, &y, workspaces_[At(c)].get());
-      // |y_c - x_c - v_c|^2 in the problem's units, kept per component for the sum below.
-      normal_c_[At(c)] = 0.0;
-      if (!results_[At(c)].ok()) return;
-      if (F.inv_scale.size() == 0) {
-        normal_c_[At(c)] = (y - F.y - v).squaredNorm();
-      } else {
-        normal_c_[At(c)] = (y - F.y - v).cwiseProduct(F.inv_scale).squaredNorm();
-        y.array() *= F.inv_scale.array();  // back to the problem's units
+    bool failed = false;
+    for (int first = 0; first < C; first += kRetractionWave) {
+      const int count = std::min(kRetractionWave, C - first);
+      if (failed) {  // not attempted: the step is rejected already
+        for (int c = first; c < first + count; ++c) {
+          results_[At(c)] = RetractionResult{};
+          results_[At(c)].status = RetractionStatus::kNotConverged;
+          results_[At(c)].violation = std::numeric_limits<double>::infinity();
+          normal_c_[At(c)] = 0.0;
+        }
+        continue;
       }
-    });
+      ParallelFor(count, threads_, [&](int i) {
+        const int c = first + i;
+        const ComponentFrame& F = frames_[At(c)];
+        const Eigen::VectorXd v = ToAmbient(F, theta_.segment(offset_[At(c)], size_[At(c)]));
+        Eigen::VectorXd& y = moved_[At(c)];
+        results_[At(c)] = policy_.Retract(problem_, F, v, &y, workspaces_[At(c)].get());
+        // |y_c - x_c - v_c|^2 in the problem's units, kept per component for the sum below.
+        normal_c_[At(c)] = 0.0;
+        if (!results_[At(c)].ok()) return;
+        if (F.inv_scale.size() == 0) {
+          normal_c_[At(c)] = (y - F.y - v).squaredNorm();
+        } else {
+          normal_c_[At(c)] = (y - F.y - v).cwiseProduct(F.inv_scale).squaredNorm();
+          y.array() *= F.inv_scale.array();  // back to the problem's units
+        }
+      });
+      for (int c = first; c < first + count; ++c) failed = failed || !results_[At(c)].ok();
+    }
     RetractionResult all;
     double normal2 = 0.0;
     for (int c = 0; c < C; ++c) {
