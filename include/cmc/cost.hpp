@@ -60,7 +60,7 @@ EvalStatus EvaluateCost(const C& cost, const Vector<kCostInputSize<C>>& x, doubl
   if constexpr (internal::IsSumOfSquares<C>::value) {
     Vector<SumOfSquares<decltype(cost.residual)>::kNumResiduals> r;
     const EvalStatus s = Evaluate(cost.residual, x, &r);
-    if (s == EvalStatus::kOk) *f = 0.5 * r.squaredNorm();
+    if (s == EvalStatus::kOk) *f = 0.5 * internal::SquaredNorm(r);
     return s;
   } else {
     Vector<1> v;
@@ -82,9 +82,10 @@ EvalStatus EvaluateCostGradient(const C& cost, const Vector<kCostInputSize<C>>& 
     Matrix<R, N> J;
     const EvalStatus s = EvaluateJacobian(cost.residual, x, &r, &J);
     if (s != EvalStatus::kOk) return s;
-    *f = 0.5 * r.squaredNorm();
+    *f = 0.5 * internal::SquaredNorm(r);
     *grad = internal::Mul(J.transpose(), r);
-    return grad->allFinite() && std::isfinite(*f) ? EvalStatus::kOk : EvalStatus::kNonFinite;
+    return internal::AllFinite(*grad) && std::isfinite(*f) ? EvalStatus::kOk
+                                                           : EvalStatus::kNonFinite;
   } else {
     Vector<1> v;
     Matrix<1, N> J;

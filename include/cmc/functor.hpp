@@ -8,7 +8,7 @@
 //     static constexpr int kOutputSize = 1;   // length of the output
 //     template <class T>
 //     bool operator()(const cmc::Vector<3, T>& x, cmc::Vector<1, T>& out) const {
-//       out[0] = x.squaredNorm() - 1.0;
+//       out[0] = internal::SquaredNorm(x) - 1.0;
 //       return true;                          // false: "cannot evaluate here"
 //     }
 //   };
@@ -175,7 +175,7 @@ EvalStatus Evaluate(const F& f, const Vector<FunctorTraits<F>::kInputSize>& x,
   y->setConstant(OutputSize(f), std::numeric_limits<double>::quiet_NaN());
   if (!f(x, *y)) return EvalStatus::kFunctorFailed;
   if (y->size() != OutputSize(f)) return EvalStatus::kWrongSize;
-  return y->allFinite() ? EvalStatus::kOk : EvalStatus::kNonFinite;
+  return internal::AllFinite(*y) ? EvalStatus::kOk : EvalStatus::kNonFinite;
 }
 
 /// y = f(x) and J_y_x = df/dx (Out x In) by forward-mode AD with In derivatives per scalar.
@@ -194,7 +194,8 @@ EvalStatus EvaluateJacobian(const F& f, const Vector<FunctorTraits<F>::kInputSiz
     J_y_x->setConstant(m, n, std::numeric_limits<double>::quiet_NaN());
     if (!f.Jacobian(x, *y, *J_y_x)) return EvalStatus::kFunctorFailed;
     if (y->size() != m || J_y_x->rows() != m || J_y_x->cols() != n) return EvalStatus::kWrongSize;
-    return y->allFinite() && J_y_x->allFinite() ? EvalStatus::kOk : EvalStatus::kNonFinite;
+    return internal::AllFinite(*y) && internal::AllFinite(*J_y_x) ? EvalStatus::kOk
+                                                                  : EvalStatus::kNonFinite;
   }
   constexpr int MaxIn = internal::MaxInputSizeOf<F>::value;
   using J = Eigen::AutoDiffScalar<Eigen::Matrix<double, In, 1, Eigen::ColMajor, MaxIn, 1>>;
@@ -223,7 +224,7 @@ EvalStatus EvaluateJacobian(const F& f, const Vector<FunctorTraits<F>::kInputSiz
       return EvalStatus::kWrongSize;
     }
   }
-  if (!y->allFinite() || !J_y_x->allFinite()) return EvalStatus::kNonFinite;
+  if (!internal::AllFinite(*y) || !internal::AllFinite(*J_y_x)) return EvalStatus::kNonFinite;
   return EvalStatus::kOk;
 }
 

@@ -136,7 +136,7 @@ class GradientDescent {
     // Every call follows a successful linearize() at *x.
     auto finish = [&](TerminationType t) {
       internal::StoreMultipliers(manifold, &frame, grad, &summary);
-      return internal::Finish(&summary, t, f, theta.norm(), clock);
+      return internal::Finish(&summary, t, f, internal::Norm(theta), clock);
     };
 
     if (!linearize()) {
@@ -144,13 +144,13 @@ class GradientDescent {
       return summary;
     }
     summary.initial_cost = f;
-    IterationSummary row = internal::StartRow(summary, f, theta.norm(), clock);
+    IterationSummary row = internal::StartRow(summary, f, internal::Norm(theta), clock);
     if (!internal::InvokeCallbacks(row, *x, callbacks...)) return finish(TerminationType::kUserStop);
 
     double alpha = options.initial_step_size;
     Point y;
     for (int k = 1;; ++k) {
-      const double gnorm = theta.norm();
+      const double gnorm = internal::Norm(theta);
       if (gnorm <= options.gradient_tolerance) return finish(TerminationType::kConvergence);
       if (k > options.max_iterations) return finish(TerminationType::kMaxIterations);
       if (clock.seconds() > options.max_solver_time_in_seconds)
@@ -191,7 +191,7 @@ class GradientDescent {
         ++summary.cost_evaluations;
         if (EvaluateCost(cost, y, &f_new) != EvalStatus::kOk) continue;
         accepted = alpha * g2 <= round_off
-                       ? internal::UnmeasuredStepAcceptable(f - f_new, f, grad.norm(),
+                       ? internal::UnmeasuredStepAcceptable(f - f_new, f, internal::Norm(grad),
                                                             (y - *x - v).norm())
                        : f_new <= f - options.armijo * alpha * g2;
         if (accepted) break;
@@ -229,11 +229,11 @@ class GradientDescent {
       // belong to different faces, and the quotient means nothing.
       const bool same_face = old_active == summary.active_set;
       const double sy = s_k.dot(projected_grad - old_grad);
-      alpha = options.spectral_step && same_face && sy > 0.0 ? s_k.squaredNorm() / sy
+      alpha = options.spectral_step && same_face && sy > 0.0 ? internal::SquaredNorm(s_k) / sy
                                                              : alpha * options.grow;
       row.cost = f;
       row.cost_change = f_old - f;
-      row.gradient_norm = theta.norm();
+      row.gradient_norm = internal::Norm(theta);
       row.num_active = num_active;
       row.time_s = clock.seconds();
       if (!internal::InvokeCallbacks(row, *x, callbacks...))
@@ -244,7 +244,7 @@ class GradientDescent {
         return finish(TerminationType::kFunctionTolerance);
       // A step accepted on a decrease within f's round-off proves nothing about f; it is
       // progress only if it made the projected gradient smaller.
-      if (row.step_size * g2 <= round_off && !(theta.norm() < gnorm))
+      if (row.step_size * g2 <= round_off && !(internal::Norm(theta) < gnorm))
         return finish(internal::NoProgress(frame_status, &summary,
                                            "f and the gradient stopped decreasing",
                                            TerminationType::kFunctionTolerance));

@@ -64,7 +64,7 @@ QpInfo LeastDistanceDual(const GMat& G, const BVec& b, UVec* u, Mask* active, LV
   u->setZero(p);
   lambda->setZero(m);
   if (active->size() != m) active->setConstant(m, false);
-  if (!G.allFinite() || !b.allFinite()) {
+  if (!internal::AllFinite(G) || !internal::AllFinite(b)) {
     info.status = QpStatus::kNumericalFailure;
     return info;
   }
@@ -97,7 +97,7 @@ QpInfo LeastDistanceDual(const GMat& G, const BVec& b, UVec* u, Mask* active, LV
     E.col(i) *= c;
     scale[i] *= c;
   }
-  if (!E.allFinite()) {
+  if (!internal::AllFinite(E)) {
     info.status = QpStatus::kNumericalFailure;
     return info;
   }
@@ -111,20 +111,20 @@ QpInfo LeastDistanceDual(const GMat& G, const BVec& b, UVec* u, Mask* active, LV
   // |r| = 1 / sqrt(1 + |u|^2) when feasible, 0 when not. Near zero, recompute mu on the passive
   // set by QR (backward stable) before deciding, whichever factorization the NNLS ended on; kept
   // (round-off negatives set to 0) only if its residual is smaller.
-  if (r.norm() <= 1e-6 * (1.0 + mu.sum())) {
+  if (internal::Norm(r) <= 1e-6 * (1.0 + mu.sum())) {
     BoundedVector<MaxM> z;
     LeastSquaresOnColumns(E, f, *active, &z);
     z = z.cwiseMax(0.0);
     Vector<SizeAdd(P, 1)> rz = f;
     rz.noalias() = internal::Mul(E, z) - f;
-    if (rz.norm() < r.norm()) {
+    if (internal::Norm(rz) < internal::Norm(r)) {
       mu = z;
       r = rz;
     }
   }
   const double total = mu.sum();  // unit columns: the scale of the round-off of E mu
   const double roundoff = std::numeric_limits<double>::epsilon() * (1.0 + total);
-  if (r.norm() <= kInfeasibleRoundoffs * std::sqrt(static_cast<double>(p + 1)) * roundoff) {
+  if (internal::Norm(r) <= kInfeasibleRoundoffs * std::sqrt(static_cast<double>(p + 1)) * roundoff) {
     // r = 0 to round-off: mu is a Farkas vector, so every u violates some unit row by about
     // 1 / sum(mu) or more. Claim infeasibility only when that margin is well above what the
     // certificate of a solution tolerates; below it the problem is feasible or not by round-off.
@@ -160,8 +160,8 @@ QpStatus PrimalFallback(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
   // description of a small polytope near x), else the one nearest to x.
   const auto feasible = [&](const XVec& y) {
     for (int i = 0; i < m; ++i)
-      if (qp.A.row(i).dot(y) - qp.b[i] <
-          -kKktTolerance * (qp.row_norm[i] * y.norm() + std::abs(qp.b[i])))
+      if (internal::RowDot(qp.A, i, y) - qp.b[i] <
+          -kKktTolerance * (qp.row_norm[i] * internal::Norm(y) + std::abs(qp.b[i])))
         return false;
     return true;
   };

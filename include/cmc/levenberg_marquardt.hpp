@@ -48,7 +48,7 @@ struct GaussNewtonModel {
     EvalStatus s = Evaluate(cost.residual, x, &rx);
     if (s == EvalStatus::kOk) s = Evaluate(cost.residual, y, &ry);
     if (s != EvalStatus::kOk) return s;
-    *f_new = 0.5 * ry.squaredNorm();
+    *f_new = 0.5 * internal::SquaredNorm(ry);
     *decrease = 0.5 * (rx - ry).dot(rx + ry);
     return EvalStatus::kOk;
   }

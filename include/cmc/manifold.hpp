@@ -372,7 +372,7 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
         G->block(row + frame.degenerate[k], col, 1, n).setZero();
       for (int i = 0; i < ng; ++i) {
         if (frame.g[i] > 0.0 &&
-            frame.tangent_rows.row(i).norm() < internal::kMinStepRowSine * frame.gradient_norms[i])
+            internal::RowNorm(frame.tangent_rows, i) < internal::kMinStepRowSine * frame.gradient_norms[i])
           G->block(row + i, col, 1, n).setZero();
       }
     } else {

@@ -95,14 +95,14 @@ struct ViolatedRows {
     (void)J_h, (void)J_g;
   }
   int rows() const { return static_cast<int>(c.size()); }
-  double theta() const { return 0.5 * c.squaredNorm(); }
+  double theta() const { return 0.5 * internal::SquaredNorm(c); }
 
   /// theta is stationary when a first-order move of length 1 + |y| downhill would remove less
   /// than `kappa` of it: |J_V^T c_V| (1 + |y|) <= kappa |c_V|^2. Scale-free in the functors and
   /// true at a local minimum of the violation and at a saddle (the axis of a symmetric start).
   bool Stationary(double y_norm, double kappa) const {
     const typename M::Point grad = internal::Mul(J.transpose(), c);
-    return grad.norm() * (1.0 + y_norm) <= kappa * c.squaredNorm();
+    return internal::Norm(grad) * (1.0 + y_norm) <= kappa * internal::SquaredNorm(c);
   }
 
   /// The Levenberg-Marquardt step -J^T (J J^T + lm max_i |J_i|^2 I)^-1 c (lm = 1e-10: the
@@ -144,9 +144,9 @@ class ViolationNullSpace {
       : n_(static_cast<int>(v.J.cols())), Q_(n_, v.rows()) {
     for (int i = 0; i < v.rows(); ++i) {
       Point q = v.J.row(i).transpose();
-      const double norm0 = q.norm();
-      for (int j = 0; j < rank_; ++j) q -= Q_.col(j).dot(q) * Q_.col(j);
-      const double norm = q.norm();
+      const double norm0 = internal::Norm(q);
+      for (int j = 0; j < rank_; ++j) q -= internal::ColDot(Q_, j, q) * Q_.col(j);
+      const double norm = internal::Norm(q);
       if (norm > 1e-8 * norm0 && norm > 0.0) Q_.col(rank_++) = q / norm;
     }
   }
@@ -158,7 +158,8 @@ class ViolationNullSpace {
   /// it has (almost) no part there.
   bool Direction(int which, const Point* descent, Point* p) const {
     if (which == 0) {
-      if (descent == nullptr || descent->size() != n_ || !descent->allFinite()) return false;
+      if (descent == nullptr || descent->size() != n_ || !internal::AllFinite(*descent))
+        return false;
       *p = *descent;
     } else {
       p->resize(n_);
@@ -168,7 +169,7 @@ class ViolationNullSpace {
       }
     }
     const double p0 = p->norm();
-    for (int j = 0; j < rank_; ++j) *p -= Q_.col(j).dot(*p) * Q_.col(j);
+    for (int j = 0; j < rank_; ++j) *p -= internal::ColDot(Q_, j, *p) * Q_.col(j);
     const double pn = p->norm();
     if (!(pn > 1e-3 * p0)) return false;
     *p /= pn;
@@ -275,7 +276,7 @@ class NewtonProjection {
     const Tolerances& tol = options_.tolerances;
     RetractionResult result;
     result.violation = std::numeric_limits<double>::infinity();
-    if (!z.allFinite() || !start.allFinite()) {
+    if (!internal::AllFinite(z) || !internal::AllFinite(start)) {
       result.status = RetractionStatus::kEvaluationFailed;
       return result;
     }
@@ -326,7 +327,7 @@ class NewtonProjection {
       const Restoration rs = RestorationIteration(cmc, descent, &perturbations, &lm, &s);
 #ifdef CMC_PW_TRACE
       std::fprintf(stderr, "restore -> %d viol %g |y| %g lm %g\n", int(rs),
-                   M::Violation(s.h, s.g), s.y.norm(), lm);
+                   M::Violation(s.h, s.g), internal::Norm(s.y), lm);
 #endif
       switch (rs) {
         case Restoration::kMoved:
@@ -390,7 +391,7 @@ class NewtonProjection {
         // The constraint Hessians are differenced once and reused while y stays close to where
         // they were taken (one Jacobian per coordinate per refresh, not per iteration).
         if (!curvature.valid ||
-            (s.y - curvature.at).norm() > kCurvatureRefresh * (1.0 + s.y.norm()))
+            (s.y - curvature.at).norm() > kCurvatureRefresh * (1.0 + internal::Norm(s.y)))
           curvature.Compute(cmc, s);
         H -= curvature.Weighted(nu, lambda);
         curved = true;
@@ -406,7 +407,7 @@ class NewtonProjection {
         solved = true;
         if constexpr (NG != 0) {
           for (int i = 0; i < ng; ++i)
-            if (s.g[i] + s.J_g_x.row(i).dot(d_p) < -tol.feasibility) solved = false;
+            if (s.g[i] + internal::RowDot(s.J_g_x, i, d_p) < -tol.feasibility) solved = false;
         }
         qp_failed = !solved;
       } else if constexpr (M::kTangentSize != 0) {
@@ -442,7 +443,7 @@ class NewtonProjection {
           // (A hyperplane at a small angle to a flat set is no such row: see kept_in below.)
           for (int i = 0; i < ng; ++i) {
             if (b[i] <= tol.feasibility && !kept_in[i] &&
-                G.row(i).norm() < tol.degenerate * s.J_g_x.row(i).norm()) {
+                internal::RowNorm(G, i) < tol.degenerate * internal::RowNorm(s.J_g_x, i)) {
               G.row(i).setZero();
               b[i] = std::min(b[i], 0.0);
               left_out[i] = true;
@@ -468,16 +469,16 @@ class NewtonProjection {
           }
         }
       }
-      if (!qp_failed && !d.allFinite()) qp_failed = true;
+      if (!qp_failed && !internal::AllFinite(d)) qp_failed = true;
       if (qp_failed) {
         // No step: inconsistent linearization (restore) or a QP that cannot be solved here.
         if (feasible) return inexact();
         if (!restore()) return result;
         continue;
       }
-      const double dnorm = d.norm();
+      const double dnorm = internal::Norm(d);
       if (feasible && solved &&
-          dnorm <= options_.step_tolerance * (1.0 + s.y.norm() + r.norm())) {
+          dnorm <= options_.step_tolerance * (1.0 + internal::Norm(s.y) + internal::Norm(r))) {
         *y_out = s.y;
         result.status = RetractionStatus::kSuccess;
         return result;
@@ -508,7 +509,7 @@ class NewtonProjection {
       // Merit change along d (the linearized constraints are met by d): computed as a
       // difference, d.(d/2 - r) for the distance, so that it keeps its digits far from M.
       const double l1_0 = L1(s.h, s.g);
-      const double slope = -r.dot(d) - rho * l1_0;
+      const double slope = -internal::Dot(r, d) - rho * l1_0;
       const double armijo = 1e-4 * std::min(slope, 0.0);
       auto merit_change = [&](const Point& yt, typename M::EqualityValues* ht,
                               typename M::InequalityValues* gt) {
@@ -589,7 +590,7 @@ class NewtonProjection {
         }
       }
 #ifdef CMC_PW_TRACE
-      std::fprintf(stderr, "it %d sqp alpha %g viol %g -> %g |d| %g |y| %g rho %g dphi %g slope %g solved %d\n", it, alpha, viol, M::Violation(ht, gt), dnorm, trial.norm(), rho, dphi, slope, int(solved));
+      std::fprintf(stderr, "it %d sqp alpha %g viol %g -> %g |d| %g |y| %g rho %g dphi %g slope %g solved %d\n", it, alpha, viol, M::Violation(ht, gt), dnorm, internal::Norm(trial), rho, dphi, slope, int(solved));
 #endif
       s.y = trial;
       if (cmc.EvaluateJacobians(s.y, &s.h, &s.g, &s.J_h_x, &s.J_g_x) != EvalStatus::kOk) {
@@ -620,7 +621,7 @@ class NewtonProjection {
     double departure = 0.0;  // max_j |h_j| / |grad h_j| at the trial point
     if constexpr (M::kNumEqualities != 0) {
       for (int j = 0; j < ht.size(); ++j) {
-        const double norm = s.J_h_x.row(j).norm();
+        const double norm = internal::RowNorm(s.J_h_x, j);
         if (!(norm > 0.0)) {
           if (ht[j] != 0.0) return false;  // no distance to compare with
           continue;
@@ -631,7 +632,7 @@ class NewtonProjection {
     bool any = false;
     for (int i = 0; i < gt.size(); ++i) {
       if (!left_out[i] || !(gt[i] < -tol.feasibility)) continue;
-      if (-gt[i] > kFirstOrderCrossing * departure * s.J_g_x.row(i).norm()) {
+      if (-gt[i] > kFirstOrderCrossing * departure * internal::RowNorm(s.J_g_x, i)) {
         (*kept_in)[i] = true;
         any = true;
       }
@@ -727,18 +728,18 @@ class NewtonProjection {
                                       static_cast<int>(s->y.size()));
     const int k = v.rows();
     const double theta0 = v.theta();
-    const double scale = 1.0 + s->y.norm();
-    if (!v.Stationary(s->y.norm(), kStationary) && k > 0) {
+    const double scale = 1.0 + internal::Norm(s->y);
+    if (!v.Stationary(internal::Norm(s->y), kStationary) && k > 0) {
       typename M::EqualityValues h;
       typename M::InequalityValues g;
       for (int attempt = 0; attempt <= options_.max_backtracks; ++attempt) {
         Point step = v.LevenbergMarquardtStep(*lm);
-        const double length = step.norm();
+        const double length = internal::Norm(step);
         if (length > kMaxRestorationStep * scale) step *= kMaxRestorationStep * scale / length;
         // Decrease of the linear model 0.5 |c + J d|^2.
         const double predicted = theta0 - 0.5 * (v.c + internal::Mul(v.J, step)).squaredNorm();
         const Point trial = s->y + step;
-        if (predicted > 0.0 && step.allFinite() &&
+        if (predicted > 0.0 && internal::AllFinite(step) &&
             cmc.Evaluate(trial, &h, &g) == EvalStatus::kOk) {
           const double theta = internal::ViolationTheta(h, g);
           if (theta < theta0 && theta0 - theta >= 1e-4 * predicted) {
@@ -755,7 +756,7 @@ class NewtonProjection {
       if (pushed != Restoration::kStuck) return pushed;
       // No trial decreased theta, down to steps of round-off length: stationary to the
       // resolution of theta unless the gradient says otherwise.
-      if (!v.Stationary(s->y.norm(), kStationaryAfterStall)) return Restoration::kStuck;
+      if (!v.Stationary(internal::Norm(s->y), kStationaryAfterStall)) return Restoration::kStuck;
     }
     // A stationary theta is a local minimum of the violation or a saddle (a symmetric start):
     // step off it along the null space of J_V, where first-order steps cannot see the way out.
@@ -804,7 +805,7 @@ class NewtonProjection {
     if constexpr (M::kNumInequalities != 0) {
       for (int i = 0; i < ng; ++i) {
         const double sigma = kInsideRoundoff * std::numeric_limits<double>::epsilon() *
-                             s->J_g_x.row(i).norm() * scale;
+                             internal::RowNorm(s->J_g_x, i) * scale;
         if (s->g[i] < sigma) {
           J.row(k) = s->J_g_x.row(i);
           target[k++] = s->g[i] - sigma;
@@ -823,7 +824,7 @@ class NewtonProjection {
     const Point trial = s->y - internal::Mul(J.transpose(), chol.Solve(target));
     typename M::EqualityValues h;
     typename M::InequalityValues g;
-    if (!trial.allFinite() || cmc.Evaluate(trial, &h, &g) != EvalStatus::kOk ||
+    if (!internal::AllFinite(trial) || cmc.Evaluate(trial, &h, &g) != EvalStatus::kOk ||
         !(internal::ViolationTheta(h, g) < theta0))
       return Restoration::kStuck;
     return MoveTo(cmc, trial, s);

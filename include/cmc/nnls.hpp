@@ -53,10 +53,10 @@ class NnlsQr {
     A_ = E;
     b_ = f;
     k_ = 0;
-    f_norm_ = f.norm();
+    f_norm_ = internal::Norm(f);
     order_.resize(A_.cols());
     col_norm_.resize(A_.cols());
-    for (int j = 0; j < A_.cols(); ++j) col_norm_[j] = A_.col(j).norm();
+    for (int j = 0; j < A_.cols(); ++j) col_norm_[j] = internal::ColNorm(A_, j);
   }
 
   int size() const { return k_; }
@@ -183,7 +183,7 @@ class NnlsGram {
     q_ = internal::Mul(E.transpose(), f);
     col_norm_.resize(m);
     for (int j = 0; j < m; ++j) col_norm_[j] = std::sqrt(G_(j, j));
-    f_norm_ = f.norm();
+    f_norm_ = internal::Norm(f);
     L_.resize(m, m);
     order_.resize(m);
     k_ = 0;
@@ -225,7 +225,7 @@ class NnlsGram {
   template <class EMat, class FVec, class UVec, class WVec>
   void Gradient(const EMat&, const FVec&, const UVec& u, WVec* w, WVec* err) const {
     w->noalias() = q_ - internal::Mul(G_, u);
-    *err = (f_norm_ + col_norm_.dot(u)) * col_norm_;
+    *err = (f_norm_ + internal::Dot(col_norm_, u)) * col_norm_;
   }
 
   template <class ZVec>
@@ -278,7 +278,7 @@ bool NnlsActiveSet(Factor& fac, const EMat& E, const FVec& f, double tol, int ma
   };
   const auto solve = [&]() {
     fac.Solve(&z);
-    if (z.allFinite()) return true;
+    if (internal::AllFinite(z)) return true;
     info->status = QpStatus::kNumericalFailure;
     return false;
   };
@@ -385,7 +385,7 @@ inline constexpr double kDualTolerance = 64 * std::numeric_limits<double>::epsil
 // blocked kernel (a 4096-entry buffer type) per row type, ~3% of a small program's compile time.
 template <class Row>
 double InverseRowNorm(const Row& row) {
-  const double norm = row.norm();
+  const double norm = internal::Norm(row);
   if (norm > 1e-150 && norm < 1e150) return 1.0 / norm;
   double big = 0.0;
   for (Eigen::Index i = 0; i < row.size(); ++i) big = std::max(big, std::abs(row.coeff(i)));
@@ -418,7 +418,7 @@ QpInfo NnlsSolve(const EMat& E, const FVec& f, UVec* u, Mask* passive, int max_i
   u->setZero(m);
   if (passive->size() != m) passive->setConstant(m, false);
   if (m == 0) return info;
-  if (!E.allFinite() || !f.allFinite()) {
+  if (!internal::AllFinite(E) || !internal::AllFinite(f)) {
     info.status = QpStatus::kNumericalFailure;
     passive->setConstant(m, false);
     return info;
@@ -429,27 +429,31 @@ QpInfo NnlsSolve(const EMat& E, const FVec& f, UVec* u, Mask* passive, int max_i
   // One column (one active constraint: the most common corner) in closed form, with the same
   // test, result and iteration count as the loop below.
   if (m == 1) {
-    const double ef = E.col(0).dot(f);  // w at u = 0
-    const double ee = E.col(0).squaredNorm();
+    const double ef = internal::ColDot(E, 0, f);  // w at u = 0
+    const double ee = internal::ColSquaredNorm(E, 0);
     const bool warm = (*passive)[0];
-    (*passive)[0] = ee > 0.0 && (warm ? ef > 0.0 : ef > tol * std::sqrt(ee) * f.norm());
+    (*passive)[0] = ee > 0.0 && (warm ? ef > 0.0 : ef > tol * std::sqrt(ee) * internal::Norm(f));
     if ((*passive)[0]) {
       (*u)[0] = ef / ee;
       info.iterations = warm ? 0 : 1;
     }
     return info;
   }
-  // The Gram path pays m^2 rows once; worth it while m is at most the row count.
-  if (normal_equations && m <= E.rows()) {
-    const Mask warm = *passive;
-    NnlsGram<MaxC> gram;
-    if (NnlsActiveSet(gram, E, f, tol, max_iterations, u, passive, &info)) return info;
-    *passive = warm;
-    u->setZero(m);
-    info = QpInfo{};
+  // At most one column at compile time: the case above is all there is, and the loops below
+  // are not instantiated (a problem with one inequality compiles no NNLS iteration).
+  if constexpr (MaxC != 1) {
+    // The Gram path pays m^2 rows once; worth it while m is at most the row count.
+    if (normal_equations && m <= E.rows()) {
+      const Mask warm = *passive;
+      NnlsGram<MaxC> gram;
+      if (NnlsActiveSet(gram, E, f, tol, max_iterations, u, passive, &info)) return info;
+      *passive = warm;
+      u->setZero(m);
+      info = QpInfo{};
+    }
+    NnlsQr<R, MaxC> qr;
+    NnlsActiveSet(qr, E, f, tol, max_iterations, u, passive, &info);
   }
-  NnlsQr<R, MaxC> qr;
-  NnlsActiveSet(qr, E, f, tol, max_iterations, u, passive, &info);
   return info;
 }
 

@@ -395,7 +395,7 @@ class Problem {
     } else if (N != Dynamic && n != N) {
       bad = "the initial value has " + std::to_string(n) + " entries, AddVariable<" +
             std::to_string(N) + "> needs " + std::to_string(N);
-    } else if (!initial.allFinite()) {
+    } else if (!internal::AllFinite(initial)) {
       bad = "the initial value contains NaN or Inf";
     }
     if (!bad.empty()) {
@@ -1145,7 +1145,7 @@ inline EvalStatus Problem::EvaluateCosts(const Eigen::Ref<const Eigen::VectorXd>
       for (int i = 0; i < f.num_rows * f.num_columns; ++i) J[i] *= w;
     }
   }
-  eval->cost = 0.5 * eval->residuals.squaredNorm();
+  eval->cost = 0.5 * internal::SquaredNorm(eval->residuals);
   return eval->status = EvalStatus::kOk;
 }
 

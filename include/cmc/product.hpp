@@ -57,7 +57,7 @@ class Euclidean {
   }
   FrameStatus Linearize(const Point& x, const Tolerances&, Frame* frame) const {
     frame->x = x;
-    return x.allFinite() ? FrameStatus::kOk : FrameStatus::kEvaluationFailed;
+    return internal::AllFinite(x) ? FrameStatus::kOk : FrameStatus::kEvaluationFailed;
   }
   Point ToAmbient(const Frame&, const Tangent& theta) const { return theta; }
   Tangent ToTangent(const Frame&, const Point& ambient) const { return ambient; }
@@ -66,10 +66,10 @@ class Euclidean {
     return QpInfo{};
   }
   double MaxViolation(const Point& x) const {
-    return x.allFinite() ? 0.0 : std::numeric_limits<double>::infinity();
+    return internal::AllFinite(x) ? 0.0 : std::numeric_limits<double>::infinity();
   }
   EvalStatus DescribeFailure(const Point& x, std::string* where) const {
-    if (x.allFinite()) return EvalStatus::kOk;
+    if (internal::AllFinite(x)) return EvalStatus::kOk;
     *where = "an unconstrained block holds NaN or Inf";
     return EvalStatus::kNonFinite;
   }
@@ -93,7 +93,7 @@ class Euclidean {
   template <class Policy>
   RetractionResult Retract(const Policy&, const Frame& frame, const Point& v, Point* y) const {
     RetractionResult r;
-    if (!v.allFinite()) {
+    if (!internal::AllFinite(v)) {
       r.status = RetractionStatus::kEvaluationFailed;
       return r;
     }
@@ -104,7 +104,7 @@ class Euclidean {
   RetractionResult Project(const Policy&, const Point& z, Point* y,
                            const Point* = nullptr) const {
     RetractionResult r;
-    if (!z.allFinite()) {
+    if (!internal::AllFinite(z)) {
       r.status = RetractionStatus::kEvaluationFailed;
       return r;
     }

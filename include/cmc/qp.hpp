@@ -55,7 +55,8 @@ QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b,
   };
   if (active->size() != m) active->setConstant(m, false);
   internal::Cholesky<N, MaxN> llt;
-  if (!H.allFinite() || !c.allFinite() || !A.allFinite() || !b.allFinite()) {
+  if (!internal::AllFinite(H) || !internal::AllFinite(c) || !internal::AllFinite(A) ||
+      !internal::AllFinite(b)) {
     info.status = QpStatus::kNumericalFailure;
     return finish();
   }

@@ -223,7 +223,7 @@ class SlsqpProjection {
       const Eigen::Map<const Eigen::VectorXd> xm(x, n);
       const bool same = have_values && std::memcmp(cache.x.data(), x, sizeof(double) * n) == 0;
       if (same && (have_jacobians || !jacobians)) return;
-      if (!xm.allFinite()) {
+      if (!internal::AllFinite(xm)) {
         nonfinite_point = true;
         throw nlopt::forced_stop();
       }
@@ -248,7 +248,7 @@ class SlsqpProjection {
     auto* p = static_cast<Problem<M>*>(data);
     ++p->evaluations;
     const Eigen::Map<const Eigen::VectorXd> xm(x, n);
-    if (!xm.allFinite()) {
+    if (!internal::AllFinite(xm)) {
       p->nonfinite_point = true;
       throw nlopt::forced_stop();
     }
@@ -344,7 +344,7 @@ class SlsqpProjection {
     const Tolerances& tol = options_.tolerances;
     RetractionResult result;
     result.violation = std::numeric_limits<double>::infinity();
-    if (!z.allFinite()) {
+    if (!internal::AllFinite(z)) {
       result.status = RetractionStatus::kEvaluationFailed;
       return result;
     }
@@ -427,7 +427,7 @@ class SlsqpProjection {
       }
       Values<M> s;
       s.x = Eigen::Map<const Eigen::VectorXd>(y.data(), n);
-      if (!s.x.allFinite()) {
+      if (!internal::AllFinite(s.x)) {
         failure = RetractionStatus::kSolverFailed;
         break;
       }
@@ -640,7 +640,7 @@ class SlsqpProjection {
       if (M::Violation(s->h, s->g) <= options_.tolerances.feasibility) break;
       const internal::ViolatedRows<M> v(s->h, s->g, s->J_h_x, s->J_g_x, n);
       const typename M::Point step = v.LevenbergMarquardtStep(1e-10);
-      if (!step.allFinite()) break;
+      if (!internal::AllFinite(step)) break;
       const double theta0 = v.theta();
       // Armijo on the Gauss-Newton model's decrease, not on theta itself: near a stationary
       // violation above zero (the half-sphere from (0, 0, -2) has one on the z axis) the
@@ -880,7 +880,7 @@ class SlsqpProjection {
           (inside ? InsideTarget(t, index[j], options_.tolerances.feasibility) : 0.0) -
           t.g[index[j]];
     u->x = t.x + qr.MinNormSolve(rhs);
-    return u->x.allFinite() &&
+    return internal::AllFinite(u->x) &&
            cmc.EvaluateJacobians(u->x, &u->h, &u->g, &u->J_h_x, &u->J_g_x) == EvalStatus::kOk;
   }
 

@@ -143,7 +143,7 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
   if constexpr (kHasEqualities) {
     eq.Compute(ts->J_h_x.transpose());
     for (int j = 0; j < nh; ++j) {
-      if (!(std::abs(eq.R(j, j)) > tol.rank * ts->J_h_x.row(j).norm())) {
+      if (!(std::abs(eq.R(j, j)) > tol.rank * internal::RowNorm(ts->J_h_x, j))) {
         ts->active.resize(0);
         ts->degenerate.resize(0);
         return ts->status = FrameStatus::kEqualityRankDeficient;
@@ -161,7 +161,7 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
   if constexpr (M::kNumInequalities != 0) {
     for (int i = 0; i < ng; ++i) {
       Vector<M::kAmbientSize> c = ts->J_g_x.row(i).transpose();
-      ts->gradient_norms[i] = c.norm();
+      ts->gradient_norms[i] = internal::Norm(c);
       if constexpr (kHasEqualities) eq.ApplyQt(&c, nh);
       for (int j = 0; j < n; ++j) ts->tangent_rows(i, j) = c[nh + j];
     }
@@ -176,7 +176,7 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
   IndexList<M::kNumInequalities> active(ng), degenerate(ng);
   if constexpr (M::kNumInequalities != 0) {
     for (int i = 0; i < ng; ++i) {
-      const double tangential = ts->tangent_rows.row(i).norm();
+      const double tangential = internal::RowNorm(ts->tangent_rows, i);
       if (!(ts->g[i] <= tol.active * tangential) && ts->g[i] > 0.0) continue;
       if (tangential < tol.degenerate * ts->gradient_norms[i] || !(tangential > 0.0)) {
         degenerate[nd++] = i;

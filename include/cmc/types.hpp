@@ -10,6 +10,7 @@
 //   cmc::BoundedVector<4> active;                // 0..4 entries, storage on the stack
 #pragma once
 
+#include <cmath>
 #include <type_traits>
 
 #include <Eigen/Core>
@@ -28,6 +29,79 @@ constexpr int SizeMul(int a, int b) { return (a == Dynamic || b == Dynamic) ? Dy
 // A run-time dimension bounded by 0 gets a bound of 1 (see MatrixMax).
 constexpr int NonZeroBound(int size, int max_size) {
   return size == Dynamic && max_size == 0 ? 1 : max_size;
+}
+// Every entry finite. One loop per matrix type: Eigen's allFinite() is an expression on
+// (x - x) == (x - x), about 30 more function instantiations per type, which were a tenth of
+// the functions of the README's first program.
+template <class Derived>
+bool AllFinite(const Eigen::DenseBase<Derived>& x) {
+  const Derived& m = x.derived();
+  for (Eigen::Index j = 0; j < m.cols(); ++j)
+    for (Eigen::Index i = 0; i < m.rows(); ++i)
+      if (!std::isfinite(m.coeff(i, j))) return false;
+  return true;
+}
+// Norms and dot products as loops, for the same reason: one function per operand type
+// instead of Eigen's reduction machinery per expression (and none for a row or column
+// block). Summed in index order.
+template <class A>
+double SquaredNorm(const Eigen::DenseBase<A>& x) {
+  const A& m = x.derived();
+  double s = 0.0;
+  for (Eigen::Index j = 0; j < m.cols(); ++j)
+    for (Eigen::Index i = 0; i < m.rows(); ++i) s += m.coeff(i, j) * m.coeff(i, j);
+  return s;
+}
+template <class A>
+double Norm(const Eigen::DenseBase<A>& x) {
+  return std::sqrt(SquaredNorm(x));
+}
+template <class A, class B>
+double Dot(const Eigen::DenseBase<A>& a, const Eigen::DenseBase<B>& b) {
+  const A& u = a.derived();
+  const B& v = b.derived();
+  double s = 0.0;
+  for (Eigen::Index i = 0; i < u.size(); ++i) s += u.coeff(i) * v.coeff(i);
+  return s;
+}
+// Row i / column j of M: its (squared) norm, and its dot product with v.
+template <class Mat>
+double RowSquaredNorm(const Eigen::DenseBase<Mat>& M, Eigen::Index i) {
+  const Mat& m = M.derived();
+  double s = 0.0;
+  for (Eigen::Index j = 0; j < m.cols(); ++j) s += m.coeff(i, j) * m.coeff(i, j);
+  return s;
+}
+template <class Mat>
+double ColSquaredNorm(const Eigen::DenseBase<Mat>& M, Eigen::Index j) {
+  const Mat& m = M.derived();
+  double s = 0.0;
+  for (Eigen::Index i = 0; i < m.rows(); ++i) s += m.coeff(i, j) * m.coeff(i, j);
+  return s;
+}
+template <class Mat>
+double RowNorm(const Eigen::DenseBase<Mat>& M, Eigen::Index i) {
+  return std::sqrt(RowSquaredNorm(M, i));
+}
+template <class Mat>
+double ColNorm(const Eigen::DenseBase<Mat>& M, Eigen::Index j) {
+  return std::sqrt(ColSquaredNorm(M, j));
+}
+template <class Mat, class V>
+double RowDot(const Eigen::DenseBase<Mat>& M, Eigen::Index i, const Eigen::DenseBase<V>& v) {
+  const Mat& m = M.derived();
+  const V& w = v.derived();
+  double s = 0.0;
+  for (Eigen::Index j = 0; j < m.cols(); ++j) s += m.coeff(i, j) * w.coeff(j);
+  return s;
+}
+template <class Mat, class V>
+double ColDot(const Eigen::DenseBase<Mat>& M, Eigen::Index j, const Eigen::DenseBase<V>& v) {
+  const Mat& m = M.derived();
+  const V& w = v.derived();
+  double s = 0.0;
+  for (Eigen::Index i = 0; i < m.rows(); ++i) s += m.coeff(i, j) * w.coeff(i);
+  return s;
 }
 // Storage order Eigen accepts: a matrix whose (maximum) shape is a row vector must be
 // row-major, one whose (maximum) shape is a column vector column-major.

@@ -29,7 +29,7 @@ class ConstraintQr {
     qr_.Compute(A);
     for (int j = 0; j < cols_; ++j) {
       const double rjj = j < rows_ ? std::abs(qr_.R(j, j)) : 0.0;
-      if (j >= rows_ || !(rjj > rank_tol * A.col(j).norm())) {
+      if (j >= rows_ || !(rjj > rank_tol * internal::ColNorm(A, j))) {
         first_dependent_ = j;
         break;
       }

@@ -74,10 +74,10 @@ struct QpView {
 template <class Hess, class CVec, class AMat, class BVec>
 QpView<Hess, CVec, AMat, BVec> MakeQpView(const Hess& H, const CVec& c, const AMat& A,
                                           const BVec& b, bool norms = true) {
-  QpView<Hess, CVec, AMat, BVec> qp{H, c, A, b, {}, c.norm()};
+  QpView<Hess, CVec, AMat, BVec> qp{H, c, A, b, {}, internal::Norm(c)};
   qp.row_norm.resize(A.rows());
   if (norms)
-    for (int i = 0; i < A.rows(); ++i) qp.row_norm[i] = A.row(i).norm();
+    for (int i = 0; i < A.rows(); ++i) qp.row_norm[i] = internal::RowNorm(A, i);
   return qp;
 }
 
@@ -92,14 +92,14 @@ template <class Qp, class XVec, class LVec>
 bool KktHolds(const Qp& qp, const XVec& x, const LVec& lambda, int* worst_row = nullptr) {
   constexpr double tol = kKktTolerance;
   if (worst_row != nullptr) *worst_row = -1;
-  const double xn = x.norm();
+  const double xn = internal::Norm(x);
   XVec g = qp.H.Apply(x);
   g += qp.c;
   double stat_scale = qp.H.Norm() * xn + qp.c_norm;
   double gap = 0.0, gap_scale = 0.0, worst = 0.0;
   bool ok = true;
   for (int i = 0; i < qp.rows(); ++i) {
-    const double slack = qp.A.row(i).dot(x) - qp.b[i];
+    const double slack = internal::RowDot(qp.A, i, x) - qp.b[i];
     const double scale = qp.row_norm[i] * xn + std::abs(qp.b[i]);
     if (slack < -tol * scale) {
       ok = false;
@@ -118,7 +118,7 @@ bool KktHolds(const Qp& qp, const XVec& x, const LVec& lambda, int* worst_row = 
     }
   }
   // Finite |x| and stat_scale mean finite x and lambda (a NaN anywhere fails a test below).
-  return ok && std::isfinite(xn) && std::isfinite(stat_scale) && g.norm() <= tol * stat_scale &&
+  return ok && std::isfinite(xn) && std::isfinite(stat_scale) && internal::Norm(g) <= tol * stat_scale &&
          gap <= tol * gap_scale;
 }
 
@@ -142,7 +142,7 @@ class KktOnRows {
     BoundedVector<MaxM> col_norm(k_);
     for (int j = 0; j < k_; ++j) {
       M.col(j) = qp.H.SolveL(Vector<N>(qp.A.row(rows_[j]).transpose()));
-      col_norm[j] = M.col(j).norm();
+      col_norm[j] = internal::ColNorm(M, j);
     }
     if (k_ > 0) qr_.Compute(M);
     for (int j = 0; j < k_; ++j)
@@ -163,7 +163,7 @@ class KktOnRows {
     for (int j = 0; j < k_; ++j) {
       const int i = rows_[j];
       *s -= lambda[i] * qp.A.row(i).transpose();
-      (*r)[j] = qp.A.row(i).dot(x) - qp.b[i];
+      (*r)[j] = internal::RowDot(qp.A, i, x) - qp.b[i];
     }
   }
 
@@ -209,7 +209,7 @@ bool RefineOnRows(const Qp& qp, const Mask& on, XVec* x, LVec* lambda) {
     *x -= dx;
     for (int j = 0; j < kkt.size(); ++j) (*lambda)[kkt.row(j)] -= dl[j];
   }
-  return x->allFinite() && lambda->allFinite();
+  return internal::AllFinite(*x) && internal::AllFinite(*lambda);
 }
 
 // Corrects a working set W that the dual left slightly wrong: refine on W; a negative multiplier
@@ -276,7 +276,7 @@ bool PrimalActiveSet(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
   const double xn = x->norm();
   working->setConstant(m, false);
   for (int i = 0; i < m; ++i) {
-    const double slack = qp.A.row(i).dot(*x) - qp.b[i];
+    const double slack = internal::RowDot(qp.A, i, *x) - qp.b[i];
     if (!given[i] || std::abs(slack) > kKktTolerance * (qp.row_norm[i] * xn + std::abs(qp.b[i])))
       continue;
     (*working)[i] = true;
@@ -298,7 +298,7 @@ bool PrimalActiveSet(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
     const double tol = 0.1 * kKktTolerance * scale;
     double rr = 0.0;  // |r|^2 by a plain loop: GCC 12 warns (-Warray-bounds) on Eigen's at size 1
     for (int j = 0; j < kkt.size(); ++j) rr += r[j] * r[j];
-    if (g.norm() <= tol && rr <= tol * tol) {
+    if (internal::Norm(g) <= tol && rr <= tol * tol) {
       int negative = -1;
       double most = 0.0;
       for (int j = 0; j < kkt.size(); ++j) {
@@ -320,9 +320,9 @@ bool PrimalActiveSet(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
     int blocking = -1;
     for (int i = 0; i < m; ++i) {
       if ((*working)[i]) continue;
-      const double ap = -qp.A.row(i).dot(dx);
+      const double ap = -internal::RowDot(qp.A, i, dx);
       if (!(ap < 0.0)) continue;
-      const double slack = std::max(qp.A.row(i).dot(*x) - qp.b[i], 0.0);
+      const double slack = std::max(internal::RowDot(qp.A, i, *x) - qp.b[i], 0.0);
       if (slack < -alpha * ap) {
         alpha = slack / -ap;
         blocking = i;
@@ -330,7 +330,7 @@ bool PrimalActiveSet(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
     }
     *x -= alpha * dx;
     if (blocking >= 0) (*working)[blocking] = true;
-    if (!x->allFinite()) return false;
+    if (!internal::AllFinite(*x)) return false;
   }
   return false;
 }

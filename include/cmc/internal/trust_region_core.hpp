@@ -113,7 +113,7 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
   Square P = Square::Zero(n, n);
   bool any = false;
   for (int i = 0; i < G.rows(); ++i) {
-    const double norm = G.row(i).norm();
+    const double norm = internal::RowNorm(G, i);
     if (!(mu[i] > 0.0) || !(norm > 0.0)) continue;
     const Vector<N> u = G.row(i).transpose() / norm;
     for (int c = 0; c < n; ++c)
@@ -369,8 +369,8 @@ class DenseSubproblem {
   void StoreMultipliers(Summary* summary) {
     cmc::internal::StoreMultipliers(manifold_, &frame_, grad_, summary);
   }
-  double gradient_norm() const { return theta_cone_.norm(); }
-  double cost_gradient_norm() const { return grad_.norm(); }
+  double gradient_norm() const { return internal::Norm(theta_cone_); }
+  double cost_gradient_norm() const { return internal::Norm(grad_); }
   double scale() const { return scale_; }
   int num_active() const { return num_active_; }
   FrameStatus frame_status() const { return frame_status_; }
@@ -384,12 +384,12 @@ class DenseSubproblem {
     return SolveConvexQp(H, d_, G_, b, &theta_, &working_);
   }
   double Predicted() const {
-    return -(d_.dot(theta_) + 0.5 * theta_.dot(internal::Mul(A_, theta_)));
+    return -(internal::Dot(d_, theta_) + 0.5 * theta_.dot(internal::Mul(A_, theta_)));
   }
   // The model's largest decrease along theta_cone: |t|^4 / (2 t^T A t), infinite when the
   // model is not convex along it.
   double CauchyDecrease() const {
-    const double tt = theta_cone_.squaredNorm();
+    const double tt = internal::SquaredNorm(theta_cone_);
     const double tAt = theta_cone_.dot(internal::Mul(A_, theta_cone_));
     return tAt > 0.0 ? tt * tt / (2.0 * tAt) : std::numeric_limits<double>::infinity();
   }
