@@ -61,9 +61,9 @@ QpInfo LeastDistanceDual(const GMat& G, const BVec& b, UVec* u, Mask* active, LV
   const int p = static_cast<int>(G.cols());
   const int m = static_cast<int>(G.rows());
   QpInfo info;
-  u->setZero(p);
-  lambda->setZero(m);
-  if (active->size() != m) active->setConstant(m, false);
+  internal::SetZero(u, p);
+  internal::SetZero(lambda, m);
+  if (active->size() != m) internal::SetConstant(active, m, false);
   if (!internal::AllFinite(G) || !internal::AllFinite(b)) {
     info.status = QpStatus::kNumericalFailure;
     return info;
@@ -81,14 +81,14 @@ QpInfo LeastDistanceDual(const GMat& G, const BVec& b, UVec* u, Mask* active, LV
     }
   }
   if (!(beta > 0.0)) {  // G 0 >= b: u = 0
-    active->setConstant(m, false);
+    internal::SetConstant(active, m, false);
     return info;
   }
   using EMat = MatrixMax<SizeAdd(P, 1), Dynamic, SizeAdd(MaxP, 1), MaxM>;
   EMat E(p + 1, m);
   for (int i = 0; i < m; ++i) {
     if (scale[i] == 0.0) {  // a zero row with b_i <= 0 holds everywhere: a column that never enters
-      E.col(i).setZero();
+      internal::SetZero(E.col(i));
       continue;
     }
     for (int j = 0; j < p; ++j) E(j, i) = G(i, j) * scale[i];
@@ -151,9 +151,9 @@ template <class Qp, class Mask, class XVec, class LVec>
 QpStatus PrimalFallback(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
   constexpr int MaxM = LVec::MaxRowsAtCompileTime;
   const int m = qp.rows();
-  const XVec zero = XVec::Zero(x->size());
+  const XVec zero = internal::Zeros<XVec>(x->size());
   XVec xf = *x;
-  LVec lf = LVec::Zero(m);
+  LVec lf = internal::Zeros<LVec>(m);
   Mask w = *working;
   // The feasible start: x itself if it passes the certificate's row test, else the point of
   // A x >= b nearest to 0 (an LDP on the data as given: the shift b - A x would round the
@@ -211,7 +211,7 @@ QpInfo SolveLeastDistance(const GMat& G, const BVec& b, UVec* u, Mask* active,
   BoundedVector<MaxM> lam;
   QpInfo info = internal::LeastDistanceDual(G, b, &uv, active, &lam);
   if (info.status == QpStatus::kSolved || info.status == QpStatus::kMaxIterations) {
-    const Vector<P> zero = Vector<P>::Zero(G.cols());
+    const Vector<P> zero = internal::Zeros<Vector<P>>(G.cols());
     const auto qp = internal::MakeQpView(internal::IdentityHessian{}, zero, G, b);
     info.status = internal::Certify(qp, info.status, active, &uv, &lam);
     if (info.status != QpStatus::kSolved) {

@@ -296,7 +296,7 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
       for (int k = 0; k < frame->cone_multipliers.size(); ++k)
         w -= frame->cone_multipliers[k] * frame->J_g_x.row(frame->active[k]).transpose();
     }
-    frame->equality_multipliers.setZero(num_equalities_);
+    internal::SetZero(&frame->equality_multipliers, num_equalities_);
     if (num_equalities_ == 0) return;
     internal::ConstraintQrFor<Cmc> qr;
     qr.Compute(internal::StackGradients<Cmc>(frame->J_h_x, frame->J_g_x, IndexList<0>(0)),
@@ -313,7 +313,7 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     InequalityJacobian Jg;
     const EvalStatus s = EvaluateJacobians(y, &h, &g, &Jh, &Jg);
     if (s != EvalStatus::kOk) return s;
-    *out = Point::Zero(y.size());
+    *out = internal::Zeros<Point>(y.size());
     if (num_equalities_ > 0 && frame.equality_multipliers.size() == num_equalities_)
       *out += internal::Mul(Jh.transpose(), frame.equality_multipliers);
     if constexpr (kNumInequalities != 0) {

@@ -111,14 +111,14 @@ struct ViolatedRows {
   typename M::Point LevenbergMarquardtStep(double lm) const {
     using Point = typename M::Point;
     const int k = rows();
-    if (k == 0) return Point::Zero(J.cols());
+    if (k == 0) return internal::Zeros<Point>(J.cols());
     BoundedMatrix<MaxK, MaxK> A = internal::Mul(J, J.transpose());
     double largest = 0.0;
     for (int i = 0; i < k; ++i) largest = std::max(largest, A(i, i));
-    if (!(largest > 0.0)) return Point::Zero(J.cols());
+    if (!(largest > 0.0)) return internal::Zeros<Point>(J.cols());
     A.diagonal().array() += lm * largest;
     Cholesky<Dynamic, MaxK> chol;
-    if (!chol.Compute(A)) return Point::Zero(J.cols());
+    if (!chol.Compute(A)) return internal::Zeros<Point>(J.cols());
     return -(internal::Mul(J.transpose(), chol.Solve(c)));
   }
 };
@@ -297,14 +297,14 @@ class NewtonProjection {
     double rho = 1.0;
     IndexList<NG> none(0);
     FlagList<NG> working(ng);
-    working.setConstant(false);
+    internal::Fill(working, false);
     // Rows left out of this iteration's step as tangent to {h = 0} (left_out), and rows that a
     // step proved to be obstacles along the set (kept_in: never left out again in this solve).
     FlagList<NG> left_out(ng);
     FlagList<NG> kept_in(ng);
-    kept_in.setConstant(false);
+    internal::Fill(kept_in, false);
     typename Qr::Coeffs nu;
-    BoundedVector<NG> lambda = BoundedVector<NG>::Zero(ng);
+    BoundedVector<NG> lambda = internal::Zeros<BoundedVector<NG>>(ng);
     bool have_multipliers = false;
     int perturbations = 0;
     ConstraintHessians<M> curvature;
@@ -332,7 +332,7 @@ class NewtonProjection {
       switch (rs) {
         case Restoration::kMoved:
           have_multipliers = false;
-          working.setConstant(false);
+          internal::Fill(working, false);
           return true;
         case Restoration::kStationary: result.status = RetractionStatus::kInfeasible; break;
         case Restoration::kStuck: result.status = RetractionStatus::kNotConverged; break;
@@ -399,8 +399,8 @@ class NewtonProjection {
       Point d = d_p;
       bool solved = false;  // d is the step QP's certified solution
       bool qp_failed = false;
-      lambda.setZero(ng);
-      left_out.setConstant(false);
+      internal::SetZero(&lambda, ng);
+      internal::Fill(left_out, false);
       if (nt == 0) {
         // No freedom left by the equalities (a run-time size with nh = N): d_p is the step if
         // it meets the linearized inequalities.
@@ -444,7 +444,7 @@ class NewtonProjection {
           for (int i = 0; i < ng; ++i) {
             if (b[i] <= tol.feasibility && !kept_in[i] &&
                 internal::RowNorm(G, i) < tol.degenerate * internal::RowNorm(s.J_g_x, i)) {
-              G.row(i).setZero();
+              internal::SetZero(G.row(i));
               b[i] = std::min(b[i], 0.0);
               left_out[i] = true;
             }
@@ -456,7 +456,7 @@ class NewtonProjection {
             // The curvature made the QP unsolvable (not its constraints): Gauss-Newton instead.
             curved = false;
             gauss_newton();
-            working.setConstant(false);
+            internal::Fill(working, false);
             qp = SolveConvexQp(W, c, G, b, &w, &working, &lambda);
           }
           if (qp.status == QpStatus::kSolved || qp.status == QpStatus::kMaxIterations) {
@@ -464,8 +464,8 @@ class NewtonProjection {
             solved = qp.status == QpStatus::kSolved;
           } else {
             qp_failed = true;
-            working.setConstant(false);
-            lambda.setZero(ng);
+            internal::Fill(working, false);
+            internal::SetZero(&lambda, ng);
           }
         }
       }
@@ -677,7 +677,7 @@ class NewtonProjection {
       const int n = static_cast<int>(s.y.size());
       const int nh = static_cast<int>(s.h.size());
       const int k = nh + static_cast<int>(s.g.size());
-      hessians.setZero(n, n * k);
+      internal::SetZero(&hessians, n, n * k);
       State<M> t = s;
       valid = false;
       at = s.y;
@@ -702,7 +702,7 @@ class NewtonProjection {
     template <class Nu, class Lambda>
     Matrix<N, N> Weighted(const Nu& nu, const Lambda& lambda) const {
       const int n = static_cast<int>(at.size());
-      Matrix<N, N> C = Matrix<N, N>::Zero(n, n);
+      Matrix<N, N> C = internal::Zeros<Matrix<N, N>>(n, n);
       if (!valid) return C;
       const int nh = static_cast<int>(nu.size());
       for (int i = 0; i < nh; ++i)
@@ -765,7 +765,7 @@ class NewtonProjection {
     if (null.empty()) return Restoration::kStationary;
     // The k-th perturbation starts at the k-th candidate, so that it does not repeat the last.
     for (int attempt = 0; attempt < null.kCandidates; ++attempt) {
-      Point p = Point::Zero(s->y.size());  // (Direction fills it; GCC cannot see that)
+      Point p = internal::Zeros<Point>(s->y.size());  // (Direction fills it; GCC cannot see that)
       if (!null.Direction((*perturbations + attempt) % null.kCandidates, descent, &p)) continue;
       const Point trial = s->y + (kPerturbation * scale) * p;
       typename M::EqualityValues h;

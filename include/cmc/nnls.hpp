@@ -147,7 +147,7 @@ class NnlsQr {
   /// z = argmin |E_P z_P - f| on the passive columns, zero elsewhere.
   template <class ZVec>
   void Solve(ZVec* z) const {
-    z->setZero(A_.cols());
+    internal::SetZero(z, A_.cols());
     for (int i = k_ - 1; i >= 0; --i) {
       double s = b_[i];
       for (int q = i + 1; q < k_; ++q) s -= A_(i, order_[q]) * (*z)[order_[q]];
@@ -230,7 +230,7 @@ class NnlsGram {
 
   template <class ZVec>
   void Solve(ZVec* z) const {
-    z->setZero(G_.cols());
+    internal::SetZero(z, G_.cols());
     BoundedVector<MaxC> y(k_);
     for (int i = 0; i < k_; ++i) {
       double s = q_[order_[i]];
@@ -263,7 +263,7 @@ bool NnlsActiveSet(Factor& fac, const EMat& E, const FVec& f, double tol, int ma
   using Vec = BoundedVector<MaxC>;
   const int m = static_cast<int>(E.cols());
   Mask skipped;  // cannot enter until the next successful entry
-  skipped.setConstant(m, false);
+  internal::SetConstant(&skipped, m, false);
   Vec z(m);
   fac.Reset(E, f);
   bool consistent = true;  // false once a Gram refactorization fails: start over by QR
@@ -340,7 +340,7 @@ bool NnlsActiveSet(Factor& fac, const EMat& E, const FVec& f, double tol, int ma
       continue;
     }
     ++info->iterations;
-    skipped.setConstant(false);
+    internal::Fill(skipped, false);
     (*passive)[t] = true;
     // Move from u toward z until the first passive entry reaches zero; that entry (and any other
     // at zero) leaves. Each pass removes one column, so at most size() passes.
@@ -415,12 +415,12 @@ QpInfo NnlsSolve(const EMat& E, const FVec& f, UVec* u, Mask* passive, int max_i
   QpInfo info;
   const int m = static_cast<int>(E.cols());
   if (max_iterations < 0) max_iterations = 3 * m + 10;
-  u->setZero(m);
-  if (passive->size() != m) passive->setConstant(m, false);
+  internal::SetZero(u, m);
+  if (passive->size() != m) internal::SetConstant(passive, m, false);
   if (m == 0) return info;
   if (!internal::AllFinite(E) || !internal::AllFinite(f)) {
     info.status = QpStatus::kNumericalFailure;
-    passive->setConstant(m, false);
+    internal::SetConstant(passive, m, false);
     return info;
   }
   const double roundoff =
@@ -448,7 +448,7 @@ QpInfo NnlsSolve(const EMat& E, const FVec& f, UVec* u, Mask* passive, int max_i
       NnlsGram<MaxC> gram;
       if (NnlsActiveSet(gram, E, f, tol, max_iterations, u, passive, &info)) return info;
       *passive = warm;
-      u->setZero(m);
+      internal::SetZero(u, m);
       info = QpInfo{};
     }
     NnlsQr<R, MaxC> qr;

@@ -46,14 +46,14 @@ QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b,
   const int n = static_cast<int>(H.rows());
   const int m = static_cast<int>(A.rows());
   QpInfo info;
-  BoundedVector<MaxM> lam = BoundedVector<MaxM>::Zero(m);
-  Vector<N> xv = Vector<N>::Zero(n);
+  BoundedVector<MaxM> lam = internal::Zeros<BoundedVector<MaxM>>(m);
+  Vector<N> xv = internal::Zeros<Vector<N>>(n);
   const auto finish = [&]() {
     *x = xv;
     if (lambda != nullptr) *lambda = lam;
     return info;
   };
-  if (active->size() != m) active->setConstant(m, false);
+  if (active->size() != m) internal::SetConstant(active, m, false);
   internal::Cholesky<N, MaxN> llt;
   if (!internal::AllFinite(H) || !internal::AllFinite(c) || !internal::AllFinite(A) ||
       !internal::AllFinite(b)) {
@@ -91,8 +91,8 @@ QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b,
     info.status = internal::Certify(qp, info.status, active, &xv, &lam);
     if (info.status == QpStatus::kSolved) return finish();
   } else {
-    xv.setZero(n);
-    lam.setZero(m);
+    internal::SetZero(&xv, n);
+    internal::SetZero(&lam, m);
   }
   // The dual in u is ill-conditioned when |L^-1 c| dwarfs the polytope (a large gradient, a small
   // H): redo it in x, where the iterates keep the size of the answer. This also decides
@@ -101,8 +101,8 @@ QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b,
   const QpStatus fallback = internal::PrimalFallback(qp, active, &xv, &lam);
   if (fallback != QpStatus::kNumericalFailure) info.status = fallback;
   if (info.status == QpStatus::kInfeasible) {
-    xv.setZero(n);
-    lam.setZero(m);
+    internal::SetZero(&xv, n);
+    internal::SetZero(&lam, m);
   }
   return finish();
 }

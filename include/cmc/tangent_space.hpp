@@ -150,7 +150,7 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
       }
     }
   }
-  ts->basis.setZero(N, n);
+  internal::SetZero(&ts->basis, N, n);
   ts->basis.bottomRows(n).setIdentity();
   if constexpr (kHasEqualities) eq.ApplyQToColumns(&ts->basis, nh);
   // 2. Every inequality in tangent coordinates, T_i = grad g_i^T B: the last n entries of

@@ -72,7 +72,7 @@ struct LagrangianNewtonModel {
     model->resize(n, n);
     const double eps = 1.5e-8 * std::max(1.0, x.cwiseAbs().maxCoeff());
     for (int j = 0; j < n; ++j) {
-      Tangent e = Tangent::Zero(n);
+      Tangent e = internal::Zeros<Tangent>(n);
       e[j] = 1.0;
       const Point b = manifold.ToAmbient(*frame, e);
       Point gj;

@@ -103,6 +103,45 @@ double ColDot(const Eigen::DenseBase<Mat>& M, Eigen::Index j, const Eigen::Dense
   for (Eigen::Index i = 0; i < m.rows(); ++i) s += m.coeff(i, j) * w.coeff(i);
   return s;
 }
+// Fill and resize-and-fill as loops, for the same reason (Eigen's setZero and setConstant are
+// assignments of a constant expression, a set of functions per destination type).
+template <class D, class S>
+void Fill(D&& m, S value) {
+  for (Eigen::Index j = 0; j < m.cols(); ++j)
+    for (Eigen::Index i = 0; i < m.rows(); ++i) m.coeffRef(i, j) = value;
+}
+template <class D>
+void SetZero(D&& m) {
+  Fill(m, 0.0);
+}
+template <class D>
+void SetZero(D* m, Eigen::Index n) {
+  m->resize(n);
+  Fill(*m, 0.0);
+}
+template <class D>
+void SetZero(D* m, Eigen::Index rows, Eigen::Index cols) {
+  m->resize(rows, cols);
+  Fill(*m, 0.0);
+}
+template <class D, class S>
+void SetConstant(D* m, Eigen::Index n, S value) {
+  m->resize(n);
+  Fill(*m, value);
+}
+// A plain object of type P, n (or rows x cols) zeros.
+template <class P>
+P Zeros(Eigen::Index n) {
+  P m(n);
+  Fill(m, 0.0);
+  return m;
+}
+template <class P>
+P Zeros(Eigen::Index rows, Eigen::Index cols) {
+  P m(rows, cols);
+  Fill(m, 0.0);
+  return m;
+}
 // Storage order Eigen accepts: a matrix whose (maximum) shape is a row vector must be
 // row-major, one whose (maximum) shape is a column vector column-major.
 constexpr int StorageFor(int max_rows, int max_cols) {

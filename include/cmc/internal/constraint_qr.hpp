@@ -46,14 +46,14 @@ class ConstraintQr {
   template <int Cols>
   void NullSpace(int k, Matrix<N, Cols>* basis) const {
     const int n = rows_ - k;
-    basis->setZero(rows_, n);
+    internal::SetZero(basis, rows_, n);
     basis->bottomRows(n).setIdentity();
     if (cols_ > 0 && k > 0) qr_.ApplyQToColumns(basis, k);
   }
 
   /// d = argmin |d| s.t. A^T d = rhs, for A of full column rank (the min-norm Newton step).
   Vector<N> MinNormSolve(const Coeffs& rhs) const {
-    Vector<N> d = Vector<N>::Zero(rows_);
+    Vector<N> d = internal::Zeros<Vector<N>>(rows_);
     if (cols_ == 0) return d;
     d.head(cols_) = qr_.SolveRt(rhs, cols_);
     qr_.ApplyQ(&d);

@@ -252,10 +252,10 @@ void StoreMultipliers(const M& manifold, typename M::Frame* frame,
                       const typename M::Point& grad, Summary* summary) {
   manifold.EstimateEqualityMultipliers(frame, grad);
   Vector<M::kNumEqualities> nu;
-  nu.setZero(manifold.num_equalities());
+  internal::SetZero(&nu, manifold.num_equalities());
   manifold.EqualityMultipliers(*frame, 0, &nu);
   Vector<M::kNumInequalities> mu;
-  mu.setZero(manifold.num_inequalities());
+  internal::SetZero(&mu, manifold.num_inequalities());
   manifold.InequalityMultipliers(*frame, 0, &mu);
   summary->equality_multipliers.clear();
   for (Eigen::Index i = 0; i < nu.size(); ++i) summary->equality_multipliers.push_back(nu[i]);

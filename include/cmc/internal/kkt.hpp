@@ -270,11 +270,11 @@ bool PrimalActiveSet(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
   KktOnRows<N, MaxM> kkt;
   Vector<N> s, dx;
   BoundedVector<MaxM> r, dl;
-  lambda->setZero(m);
+  internal::SetZero(lambda, m);
   // Start from the rows of W that are tight at x, one at a time while they stay independent.
   const Mask given = *working;
   const double xn = x->norm();
-  working->setConstant(m, false);
+  internal::SetConstant(working, m, false);
   for (int i = 0; i < m; ++i) {
     const double slack = internal::RowDot(qp.A, i, *x) - qp.b[i];
     if (!given[i] || std::abs(slack) > kKktTolerance * (qp.row_norm[i] * xn + std::abs(qp.b[i])))
@@ -312,7 +312,7 @@ bool PrimalActiveSet(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
       }
       if (negative < 0) return true;
       (*working)[negative] = false;
-      lambda->setZero(m);
+      internal::SetZero(lambda, m);
       continue;
     }
     // Step p = -dx toward it, as far as every row off W allows.
@@ -344,7 +344,7 @@ QpStatus Certify(const Qp& qp, QpStatus status, Mask* working, XVec* x, LVec* la
   if (KktHolds(qp, *x, *lambda)) return QpStatus::kSolved;
   // The answer may be zero (a projection onto a cone at a KKT point of the outer problem):
   // computed by cancellation it is then noise, which no test relative to |x| can accept.
-  XVec xp = XVec::Zero(x->size());
+  XVec xp = internal::Zeros<XVec>(x->size());
   LVec lp = lambda->cwiseMax(0.0);
   if (KktHolds(qp, xp, lp)) {
     *x = xp;

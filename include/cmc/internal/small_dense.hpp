@@ -36,7 +36,7 @@ class HouseholderQr {
     qr_ = a;
     const int m = rows(), k = cols();
     const int r = std::min(m, k);
-    tau_.setZero(r);
+    internal::SetZero(&tau_, r);
     for (int j = 0; j < r; ++j) {
       const double x0 = qr_(j, j);
       double tail = 0.0;
@@ -150,7 +150,7 @@ class Cholesky {
   template <class A>
   bool Compute(const A& a) {
     const int n = static_cast<int>(a.rows());
-    L_.setZero(n, n);
+    internal::SetZero(&L_, n, n);
     for (int j = 0; j < n; ++j) {
       double d = a(j, j);
       for (int k = 0; k < j; ++k) d -= L_(j, k) * L_(j, k);

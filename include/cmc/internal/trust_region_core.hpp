@@ -110,7 +110,7 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
     return llt.Compute(H);
   };
   if (definite(*A)) return;
-  Square P = Square::Zero(n, n);
+  Square P = internal::Zeros<Square>(n, n);
   bool any = false;
   for (int i = 0; i < G.rows(); ++i) {
     const double norm = internal::RowNorm(G, i);
@@ -351,13 +351,13 @@ class DenseSubproblem {
       summary->message = "the model Hessian could not be evaluated";
       return false;
     }
-    G_.setZero(ng_, n_);
-    gvals_.setZero(ng_);
+    internal::SetZero(&G_, ng_, n_);
+    internal::SetZero(&gvals_, ng_);
     manifold_.InequalityRows(frame_, 0, 0, &G_, &gvals_);
     scale_ = std::max(1.0, n_ > 0 ? A_.diagonal().cwiseAbs().maxCoeff() : 1.0);
     if constexpr (!Model::kSemidefinite) {  // a Gauss-Newton J^T J needs none of this
       if (ng_ > 0) {
-        multipliers_.setZero(ng_);
+        internal::SetZero(&multipliers_, ng_);
         manifold_.InequalityMultipliers(frame_, 0, &multipliers_);
         Convexify(G_, multipliers_, options_.min_damping * scale_, scale_, &A_);
       }
