@@ -7,7 +7,7 @@
 //     static constexpr int kInputSize = 3, kOutputSize = 1;
 //     template <class T>
 //     bool operator()(const cmc::Vector<3, T>& x, cmc::Vector<1, T>& h) const {
-//       h[0] = internal::SquaredNorm(x) - 1.0;
+//       h[0] = x.squaredNorm() - 1.0;
 //       return true;
 //     }
 //   };

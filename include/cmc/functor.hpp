@@ -8,7 +8,7 @@
 //     static constexpr int kOutputSize = 1;   // length of the output
 //     template <class T>
 //     bool operator()(const cmc::Vector<3, T>& x, cmc::Vector<1, T>& out) const {
-//       out[0] = internal::SquaredNorm(x) - 1.0;
+//       out[0] = x.squaredNorm() - 1.0;
 //       return true;                          // false: "cannot evaluate here"
 //     }
 //   };

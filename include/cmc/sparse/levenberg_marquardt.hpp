@@ -336,7 +336,7 @@ class SparseSubproblem {
   // work would be thrown away. The waves do not depend on the thread count, so neither do the
   // components that were retracted (nor anything they leave in their workspaces). On the
   // quadruped jump, CM-Opt's first step failed in every component at the retraction's
-  // iteration cap, which took 6.9 s of its 8.3 s.
+  // iteration cap; with the groups its solve took 4.90 s instead of 8.05 s, same iterates.
   static constexpr int kRetractionWave = 16;
 
   RetractionResult Retract() {

@@ -30,10 +30,11 @@
 // Refactorization. A matrix with the previous one's pattern is factored on the previous pivot
 // sequence: its structure (fill included) is computed once per sequence, and the numeric pass
 // is the same left-looking elimination without the pivot search, the heap and the sorts
-// (3-5x cheaper at knot size). It keeps a pivot as long as it stays within a tenth of the
+// (0.10 ms at a 24-link chain knot, where the search took 0.23-0.35 ms on a loaded machine). It keeps a pivot as long as it stays within a tenth of the
 // threshold (|L| <= 10 / pivot_threshold); at the first step where one does not, at a failed
 // rank test or a non-finite entry, the full factorization runs and chooses anew. So the
-// split is a deterministic function of J and of the splits this object computed before
+// split (and, near a rank deficiency, the rank test's verdict) is a deterministic function of
+// J and of the splits this object computed before
 // (each component's frames own theirs, so a solve's iterates do not depend on the thread
 // count), and a fresh object gives the search's split.
 //
@@ -132,8 +133,8 @@ class VariableReduction {
   const std::vector<int>& basic() const { return pivot_row_; }
   const std::vector<int>& order() const { return natural_steps_ ? natural_ : order_; }
   const std::vector<int>& nonbasic() const { return nonbasic_; }
-  /// Entries of L and U (fill included, structural zeros of the pivot sequence too), for the
-  /// record.
+  /// Entries of L and U (fill included; after a refactorization also the structural zeros of
+  /// its pivot sequence), for the record.
   int l_nonzeros() const { return static_cast<int>(l_row_.size()); }
   int u_nonzeros() const { return static_cast<int>(u_step_.size()) + m_; }
   /// Compute calls that refactored on the previous pivot sequence (see the header), and those
@@ -463,8 +464,9 @@ class VariableReduction {
   static std::size_t At(int i) { return static_cast<std::size_t>(i); }
   // A refactorization keeps a pivot down to this fraction of the threshold a search applies
   // (hysteresis): at the search's own threshold, 1,933 of 5,414 refactorizations of a
-  // quadruped solve gave up, at a tenth 656 of 9,821 (and the linearizations took 45 ms
-  // instead of 55 ms; `quadruped_jump --solver cmc --stop reference --threads 2`).
+  // quadruped solve gave up and a linearization took 57 ms, against 55 ms without
+  // refactorization; at a tenth, 656 of 9,821 gave up and it took 45 ms
+  // (`quadruped_jump --solver cmc --stop reference --threads 2`).
   static constexpr double kKeepPivot = 0.1;
   // order_ = the AMD order of J J^T's pattern, recomputed only when J's pattern changes.
   // True when J's pattern is the one of the previous call.
