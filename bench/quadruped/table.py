@@ -12,7 +12,8 @@ status, iterations, time, the final equality and inequality violations in SI uni
 row) and over the tolerances (the paper's measure: 2-norms of the rows divided by their
 tolerances), the largest violation over the iterates, and the cost. The last column is the
 time cmc took (in the first cmc row's run) to reach, at a feasible iterate, a cost at most the
-row's own: what a method's result is worth in cmc's time. Then the paper's rows.
+row's own (- on cmc's own rows): what a method's result is worth in cmc's time. Then the
+paper's rows.
 
     python3 bench/quadruped/table.py --max-time 900
     python3 bench/quadruped/table.py --solvers cmc,ipopt --threads 2 --trajectory jump.csv
@@ -116,7 +117,8 @@ def main():
                   f"{fmt(r['inequality_violation'])} | {fmt(r['equality_violation_scaled'])} | "
                   f"{fmt(r['inequality_violation_scaled'])} | "
                   f"{fmt(r['max_iterate_violation'])} | {fmt(r['cost'], '.6g')} | "
-                  f"{time_to(history, r['cost'])} |", flush=True)
+                  f"{'-' if solver.startswith('cmc') else time_to(history, r['cost'])} |",
+                  flush=True)
     print()
     print("The paper's Table I (machine not stated; violation tolerance-scaled, 0 below 1e-8):")
     print()

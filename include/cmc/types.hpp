@@ -114,20 +114,19 @@ template <class D>
 void SetZero(D&& m) {
   Fill(m, 0.0);
 }
+template <class D, class S>
+void SetConstant(D* m, Eigen::Index n, S value) {
+  m->resize(n);
+  Fill(*m, value);
+}
 template <class D>
 void SetZero(D* m, Eigen::Index n) {
-  m->resize(n);
-  Fill(*m, 0.0);
+  SetConstant(m, n, 0.0);
 }
 template <class D>
 void SetZero(D* m, Eigen::Index rows, Eigen::Index cols) {
   m->resize(rows, cols);
   Fill(*m, 0.0);
-}
-template <class D, class S>
-void SetConstant(D* m, Eigen::Index n, S value) {
-  m->resize(n);
-  Fill(*m, value);
 }
 // A plain object of type P, n (or rows x cols) zeros.
 template <class P>

@@ -133,8 +133,8 @@ class VariableReduction {
   const std::vector<int>& basic() const { return pivot_row_; }
   const std::vector<int>& order() const { return natural_steps_ ? natural_ : order_; }
   const std::vector<int>& nonbasic() const { return nonbasic_; }
-  /// Entries of L and U (fill included; after a refactorization also the structural zeros of
-  /// its pivot sequence), for the record.
+  /// Entries of L and U (fill included, and, once the structure of the pivot sequence is
+  /// computed, its structural zeros), for the record.
   int l_nonzeros() const { return static_cast<int>(l_row_.size()); }
   int u_nonzeros() const { return static_cast<int>(u_step_.size()) + m_; }
   /// Compute calls that refactored on the previous pivot sequence (see the header), and those
@@ -149,7 +149,6 @@ class VariableReduction {
                          const std::vector<int>& order) {
     m_ = static_cast<int>(J.rows());
     n_ = static_cast<int>(J.cols());
-    structural_ = false;
     status_ = ReductionStatus::kOk;
     dependent_ = -1;
     l_start_.assign(1, 0);
@@ -272,7 +271,9 @@ class VariableReduction {
   // The structure of L and U for the pivot sequence of the last Factor, with no entry dropped
   // for being numerically zero: what any matrix of J's pattern fills in on these pivots.
   // Column k of L: the rows of the pattern not pivoted by step k, increasing; column k of U:
-  // the earlier steps that reach it, increasing (the order Factor applies them in).
+  // the earlier steps that reach it, increasing (the order Factor applies them in). It
+  // replaces Factor's own lists in l_start_, l_row_, u_start_ and u_step_ (whose values Replay
+  // then recomputes).
   void Symbolic(const SparseRows& J) {
     const int* outer = J.outerIndexPtr();
     const int* inner = J.innerIndexPtr();
@@ -311,7 +312,10 @@ class VariableReduction {
       for (int i : pattern_) mark_[At(i)] = 0;
       pattern_.clear();
     }
-    structural_ = false;
+    l_start_.swap(sl_start_);
+    l_row_.swap(sl_row_);
+    u_start_.swap(su_start_);
+    u_step_.swap(su_step_);
   }
 
   // The numeric factorization on the recorded pivots and structure: Factor's arithmetic in
@@ -322,13 +326,6 @@ class VariableReduction {
   // and every failure is reported by Factor.
   bool Replay(const SparseRows& J, double rank_tol, double pivot_threshold) {
     if (static_cast<int>(J.rows()) != m_ || static_cast<int>(J.cols()) != n_) return false;
-    if (!structural_) {
-      l_start_ = sl_start_;
-      l_row_ = sl_row_;
-      u_start_ = su_start_;
-      u_step_ = su_step_;
-      structural_ = true;
-    }
     l_val_.resize(l_row_.size());
     u_val_.resize(u_step_.size());
     const int* outer = J.outerIndexPtr();
@@ -554,9 +551,10 @@ class VariableReduction {
   std::vector<int> order_, natural_, order_outer_, order_inner_;
   int order_cols_ = -1;
   bool identity_order_ = true, natural_steps_ = false;
-  // The structure of the last successful Factor's pivot sequence (Symbolic), and whether l_*/u_* hold that structure (Replay) or Factor's own.
+  // Symbolic's scratch (it builds the structure here, then swaps it into l_* and u_*). While
+  // replay_ready_, l_* and u_* hold the structure of the last successful search's pivots.
   std::vector<int> sl_start_, sl_row_, su_start_, su_step_;
-  bool replay_ready_ = false, structural_ = false;
+  bool replay_ready_ = false;
   double replay_threshold_ = 0.0;
   long refactorizations_ = 0, factorizations_ = 0;
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> X_;
