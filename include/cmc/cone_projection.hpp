@@ -36,7 +36,7 @@ QpInfo ProjectOntoCone(const KMat& K, const DVec& d, TVec* theta, Mask* active,
   const Vector<N> f = -dv;
   // The problem as asked, for the certificate: min 0.5 |theta|^2 - d^T theta s.t. K theta >= 0.
   const BoundedVector<MaxRows> zero = internal::Zeros<BoundedVector<MaxRows>>(m);
-  auto qp = internal::MakeQpView(internal::IdentityHessian{}, f, K, zero, false);
+  auto qp = internal::MakeQpView(internal::IdentityHessianFor<KMat>{}, f, K, zero, false);
   // Unit-norm rows (the same cone) so that the NNLS treats every constraint alike.
   BoundedVector<MaxRows> scale(m);
   for (int i = 0; i < m; ++i) {

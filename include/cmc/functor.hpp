@@ -66,18 +66,34 @@ inline const char* ToString(EvalStatus s) {
 
 namespace internal {
 
-// A readable name of a functor type for messages (demangled where the compiler allows).
-template <class F>
-std::string TypeName() {
+// A readable name of a type for messages (demangled where the compiler allows). Not a
+// template: compiled once per program, not once per functor type.
+inline std::string Demangle(const char* mangled) {
 #if defined(__GNUG__)
   int status = 0;
-  char* name = abi::__cxa_demangle(typeid(F).name(), nullptr, nullptr, &status);
-  std::string out = status == 0 && name != nullptr ? name : typeid(F).name();
+  char* name = abi::__cxa_demangle(mangled, nullptr, nullptr, &status);
+  std::string out = status == 0 && name != nullptr ? name : mangled;
   std::free(name);
   return out;
 #else
-  return typeid(F).name();
+  return mangled;
 #endif
+}
+template <class F>
+std::string TypeName() {
+  return Demangle(typeid(F).name());
+}
+
+// "equality functor 2 of 3 (rows 4-6, type Foo): functor returned false": the message of
+// Cmc::DescribeFailure, built outside the per-functor template for the same reason.
+inline std::string FunctorFailure(const char* kind, int index, int count, int row, int rows,
+                                  const char* type, EvalStatus status, bool nan_output) {
+  std::string out = std::string(kind) + " functor " + std::to_string(index + 1) + " of " +
+                    std::to_string(count) + " (rows " + std::to_string(row) + "-" +
+                    std::to_string(row + rows - 1) + ", type " + Demangle(type) +
+                    "): " + ToString(status);
+  if (nan_output) out += " (an output that is NaN may have been left unwritten)";
+  return out;
 }
 
 template <class F, class = void>

@@ -178,7 +178,7 @@ QpStatus PrimalFallback(const Qp& qp, Mask* working, XVec* x, LVec* lambda) {
       phase = LeastDistanceDual(qp.A, shifted, &v, &w, &mu).status;
       if (phase == QpStatus::kInfeasible) return QpStatus::kInfeasible;
       if (phase != QpStatus::kSolved && phase != QpStatus::kMaxIterations) continue;
-      auto ldp = MakeQpView(IdentityHessian{}, zero, qp.A, shifted, false);
+      auto ldp = MakeQpView(decltype(qp.H){}, zero, qp.A, shifted, false);  // H = I
       ldp.row_norm = qp.row_norm;
       phase = Certify(ldp, phase, &w, &v, &mu);
       xf = origin + v;
@@ -212,7 +212,7 @@ QpInfo SolveLeastDistance(const GMat& G, const BVec& b, UVec* u, Mask* active,
   QpInfo info = internal::LeastDistanceDual(G, b, &uv, active, &lam);
   if (info.status == QpStatus::kSolved || info.status == QpStatus::kMaxIterations) {
     const Vector<P> zero = internal::Zeros<Vector<P>>(G.cols());
-    const auto qp = internal::MakeQpView(internal::IdentityHessian{}, zero, G, b);
+    const auto qp = internal::MakeQpView(internal::IdentityHessianFor<GMat>{}, zero, G, b);
     info.status = internal::Certify(qp, info.status, active, &uv, &lam);
     if (info.status != QpStatus::kSolved) {
       const QpStatus fallback = internal::PrimalFallback(qp, active, &uv, &lam);

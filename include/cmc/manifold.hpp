@@ -17,6 +17,7 @@
 #include <string>
 #include <tuple>
 #include <type_traits>
+#include <typeinfo>
 #include <utility>
 
 #include "cmc/functor.hpp"
@@ -221,12 +222,11 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
           Matrix<FunctorTraits<F>::kOutputSize, FunctorTraits<F>::kInputSize> J;
           status = EvaluateJacobian(f, x, &y, &J);
           if (status != EvalStatus::kOk) {
-            *where = std::string(kind) + " functor " + std::to_string(index + 1) + " of " +
-                     std::to_string(count) + " (rows " + std::to_string(row) + "-" +
-                     std::to_string(row + m - 1) + ", type " + internal::TypeName<F>() +
-                     "): " + ToString(status);
-            if (status == EvalStatus::kNonFinite && y.size() == m && y.hasNaN())
-              *where += " (an output that is NaN may have been left unwritten)";
+            bool nan = false;
+            if (status == EvalStatus::kNonFinite && y.size() == m)
+              for (int i = 0; i < m; ++i) nan = nan || std::isnan(y[i]);
+            *where = internal::FunctorFailure(kind, index, count, row, m, typeid(F).name(),
+                                              status, nan);
           }
         }
         ++index;
@@ -299,7 +299,8 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     internal::SetZero(&frame->equality_multipliers, num_equalities_);
     if (num_equalities_ == 0) return;
     internal::ConstraintQrFor<Cmc> qr;
-    qr.Compute(internal::StackGradients<Cmc>(frame->J_h_x, frame->J_g_x, IndexList<0>(0)),
+    qr.Compute(internal::StackGradients<Cmc>(frame->J_h_x, frame->J_g_x,
+                                          IndexList<kNumInequalities>(0)),
                0.0);
     frame->equality_multipliers = qr.LeastSquares(w);
   }

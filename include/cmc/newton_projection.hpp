@@ -65,61 +65,90 @@ namespace internal {
 // inequalities, c_V = [h; g_i < 0] with their gradients J_V. theta = 0.5 |c_V|^2 is the smooth
 // violation measure whose stationary points above the tolerance mean "the set looks empty"
 // (or a symmetric start). Shared by both retraction policies.
+// d = -J^T (J J^T + mu I)^-1 c with J^T = Jt and mu = max(lm max_i |J_i|^2, floor): the
+// Gauss-Newton step of least norm on 0.5 |c + J d|^2, regularized (the least-squares one where
+// rows are dependent). False when J is zero or J J^T + mu I is not numerically positive
+// definite.
+template <class Stack, class Coeffs, class Point>
+bool RegularizedMinNormStep(const Stack& Jt, const Coeffs& c, double lm, double floor,
+                            Point* d) {
+  constexpr int MaxK = Stack::MaxColsAtCompileTime;
+  const int n = static_cast<int>(Jt.rows());
+  const int k = static_cast<int>(Jt.cols());
+  BoundedMatrix<MaxK, MaxK> A(k, k);
+  double largest = 0.0;
+  for (int j = 0; j < k; ++j) {
+    for (int i = 0; i < k; ++i) {
+      double sum = 0.0;
+      for (int r = 0; r < n; ++r) sum += Jt(r, i) * Jt(r, j);
+      A(i, j) = sum;
+    }
+    largest = std::max(largest, A(j, j));
+  }
+  if (!(largest > 0.0)) return false;
+  const double mu = std::max(lm * largest, floor);
+  for (int i = 0; i < k; ++i) A(i, i) += mu;
+  Cholesky<Dynamic, MaxK> chol;
+  if (!chol.Compute(A)) return false;
+  *d = internal::Mul(Jt, chol.Solve(c));
+  for (int i = 0; i < n; ++i) (*d)[i] = -(*d)[i];
+  return true;
+}
+
+// The rows restoration drives to zero at one point: every equality and the violated
+// inequalities, c_V = [h; g_i < 0] with their gradients J_V. theta = 0.5 |c_V|^2 is the smooth
+// violation measure whose stationary points above the tolerance mean "the set looks empty"
+// (or a symmetric start). Shared by both retraction policies.
 template <class M>
 struct ViolatedRows {
   static constexpr int MaxK = SizeAdd(M::kNumEqualities, M::kNumInequalities);
-  MatrixMax<Dynamic, M::kAmbientSize, MaxK, M::kAmbientSize> J;
+  using Point = typename M::Point;
+  // J_V^T, the rows' gradients as columns: the constraint QR's stack, so no type of its own.
+  typename ConstraintQrFor<M>::Stack Jt;
   BoundedVector<MaxK> c;
 
   ViolatedRows(const typename M::EqualityValues& h, const typename M::InequalityValues& g,
-               const typename M::EqualityJacobian& J_h, const typename M::InequalityJacobian& J_g,
-               int n) {
+               const typename M::EqualityJacobian& J_h, const typename M::InequalityJacobian& J_g) {
     const int nh = static_cast<int>(h.size());
     const int ng = static_cast<int>(g.size());
-    int k = nh;
-    for (int i = 0; i < ng; ++i) k += g[i] < 0.0 ? 1 : 0;
-    J.resize(k, n);
-    c.resize(k);
-    if constexpr (M::kNumEqualities != 0) {
-      J.topRows(nh) = J_h;
-      c.head(nh) = h;
-    }
-    if constexpr (M::kNumInequalities != 0) {
-      for (int i = 0, j = nh; i < ng; ++i) {
-        if (g[i] < 0.0) {
-          J.row(j) = J_g.row(i);
-          c[j++] = g[i];
-        }
-      }
-    }
-    (void)J_h, (void)J_g;
+    IndexList<M::kNumInequalities> violated(ng);
+    int nv = 0;
+    for (int i = 0; i < ng; ++i)
+      if (g[i] < 0.0) violated[nv++] = i;
+    Jt = StackGradients<M>(J_h, J_g, internal::Head(violated, nv));
+    c.resize(nh + nv);
+    for (int i = 0; i < nh; ++i) c[i] = h[i];
+    for (int j = 0; j < nv; ++j) c[nh + j] = g[violated[j]];
   }
   int rows() const { return static_cast<int>(c.size()); }
   double theta() const { return 0.5 * internal::SquaredNorm(c); }
+
+  /// theta's Gauss-Newton model after a step d: 0.5 |c_V + J_V d|^2.
+  double ModelTheta(const Point& d) const {
+    double sum = 0.0;
+    for (int i = 0; i < rows(); ++i) {
+      const double r = c[i] + internal::ColDot(Jt, i, d);
+      sum += r * r;
+    }
+    return 0.5 * sum;
+  }
 
   /// theta is stationary when a first-order move of length 1 + |y| downhill would remove less
   /// than `kappa` of it: |J_V^T c_V| (1 + |y|) <= kappa |c_V|^2. Scale-free in the functors and
   /// true at a local minimum of the violation and at a saddle (the axis of a symmetric start).
   bool Stationary(double y_norm, double kappa) const {
-    const typename M::Point grad = internal::Mul(J.transpose(), c);
+    const Point grad = internal::Mul(Jt, c);
     return internal::Norm(grad) * (1.0 + y_norm) <= kappa * internal::SquaredNorm(c);
   }
 
   /// The Levenberg-Marquardt step -J^T (J J^T + lm max_i |J_i|^2 I)^-1 c (lm = 1e-10: the
   /// min-norm Gauss-Newton step, or the least-squares one where rows are dependent); zero
   /// when J is.
-  typename M::Point LevenbergMarquardtStep(double lm) const {
-    using Point = typename M::Point;
-    const int k = rows();
-    if (k == 0) return internal::Zeros<Point>(J.cols());
-    BoundedMatrix<MaxK, MaxK> A = internal::Mul(J, J.transpose());
-    double largest = 0.0;
-    for (int i = 0; i < k; ++i) largest = std::max(largest, A(i, i));
-    if (!(largest > 0.0)) return internal::Zeros<Point>(J.cols());
-    A.diagonal().array() += lm * largest;
-    Cholesky<Dynamic, MaxK> chol;
-    if (!chol.Compute(A)) return internal::Zeros<Point>(J.cols());
-    return -(internal::Mul(J.transpose(), chol.Solve(c)));
+  Point LevenbergMarquardtStep(double lm) const {
+    Point d = internal::Zeros<Point>(Jt.rows());
+    if (rows() == 0 || !RegularizedMinNormStep(Jt, c, lm, 0.0, &d))
+      return internal::Zeros<Point>(Jt.rows());
+    return d;
   }
 };
 
@@ -141,13 +170,17 @@ class ViolationNullSpace {
   static constexpr int kCandidates = 4;
 
   explicit ViolationNullSpace(const ViolatedRows<M>& v)
-      : n_(static_cast<int>(v.J.cols())), Q_(n_, v.rows()) {
+      : n_(static_cast<int>(v.Jt.rows())), Q_(n_, v.rows()) {
     for (int i = 0; i < v.rows(); ++i) {
-      Point q = v.J.row(i).transpose();
+      Point q = internal::Zeros<Point>(n_);
+      for (int r = 0; r < n_; ++r) q[r] = v.Jt(r, i);
       const double norm0 = internal::Norm(q);
-      for (int j = 0; j < rank_; ++j) q -= internal::ColDot(Q_, j, q) * Q_.col(j);
+      RemoveSpan(&q);
       const double norm = internal::Norm(q);
-      if (norm > 1e-8 * norm0 && norm > 0.0) Q_.col(rank_++) = q / norm;
+      if (norm > 1e-8 * norm0 && norm > 0.0) {
+        for (int r = 0; r < n_; ++r) Q_(r, rank_) = q[r] / norm;
+        ++rank_;
+      }
     }
   }
   /// J_V has full column rank: no direction is invisible to it.
@@ -168,17 +201,25 @@ class ViolationNullSpace {
         (*p)[i] = plus ? 1.0 : -1.0;
       }
     }
-    const double p0 = p->norm();
-    for (int j = 0; j < rank_; ++j) *p -= internal::ColDot(Q_, j, *p) * Q_.col(j);
-    const double pn = p->norm();
+    const double p0 = internal::Norm(*p);
+    RemoveSpan(p);
+    const double pn = internal::Norm(*p);
     if (!(pn > 1e-3 * p0)) return false;
-    *p /= pn;
+    for (int r = 0; r < n_; ++r) (*p)[r] /= pn;
     return true;
   }
 
  private:
+  // p -= Q Q^T p, one column at a time (modified Gram-Schmidt).
+  void RemoveSpan(Point* p) const {
+    for (int j = 0; j < rank_; ++j) {
+      const double t = internal::ColDot(Q_, j, *p);
+      for (int r = 0; r < n_; ++r) (*p)[r] -= t * Q_(r, j);
+    }
+  }
+
   int n_;
-  MatrixMax<M::kAmbientSize, Dynamic, M::kAmbientSize, ViolatedRows<M>::MaxK> Q_;
+  typename ConstraintQrFor<M>::Stack Q_;  // orthonormal columns (the first rank_)
   int rank_ = 0;
 };
 
@@ -724,8 +765,7 @@ class NewtonProjection {
   Restoration RestorationIteration(const M& cmc, const typename M::Point* descent,
                                    int* perturbations, double* lm, State<M>* s) const {
     using Point = typename M::Point;
-    const internal::ViolatedRows<M> v(s->h, s->g, s->J_h_x, s->J_g_x,
-                                      static_cast<int>(s->y.size()));
+    const internal::ViolatedRows<M> v(s->h, s->g, s->J_h_x, s->J_g_x);
     const int k = v.rows();
     const double theta0 = v.theta();
     const double scale = 1.0 + internal::Norm(s->y);
@@ -737,7 +777,7 @@ class NewtonProjection {
         const double length = internal::Norm(step);
         if (length > kMaxRestorationStep * scale) step *= kMaxRestorationStep * scale / length;
         // Decrease of the linear model 0.5 |c + J d|^2.
-        const double predicted = theta0 - 0.5 * (v.c + internal::Mul(v.J, step)).squaredNorm();
+        const double predicted = theta0 - v.ModelTheta(step);
         const Point trial = s->y + step;
         if (predicted > 0.0 && internal::AllFinite(step) &&
             cmc.Evaluate(trial, &h, &g) == EvalStatus::kOk) {
@@ -792,36 +832,31 @@ class NewtonProjection {
   template <class M>
   Restoration PushInside(const M& cmc, double theta0, double scale, State<M>* s) const {
     using Point = typename M::Point;
-    constexpr int MaxK = internal::ViolatedRows<M>::MaxK;
+    constexpr int NG = M::kNumInequalities;
     const int nh = static_cast<int>(s->h.size());
     const int ng = static_cast<int>(s->g.size());
-    MatrixMax<Dynamic, M::kAmbientSize, MaxK, M::kAmbientSize> J(nh + ng, s->y.size());
-    BoundedVector<MaxK> target(nh + ng);
-    if constexpr (M::kNumEqualities != 0) {
-      J.topRows(nh) = s->J_h_x;
-      target.head(nh) = s->h;
-    }
-    int k = nh;
-    if constexpr (M::kNumInequalities != 0) {
-      for (int i = 0; i < ng; ++i) {
-        const double sigma = kInsideRoundoff * std::numeric_limits<double>::epsilon() *
-                             internal::RowNorm(s->J_g_x, i) * scale;
-        if (s->g[i] < sigma) {
-          J.row(k) = s->J_g_x.row(i);
-          target[k++] = s->g[i] - sigma;
-        }
+    IndexList<NG> pushed(ng);
+    BoundedVector<NG> shifted(ng);  // g_i - sigma_i of the pushed rows
+    int k = 0;
+    for (int i = 0; i < ng; ++i) {
+      const double sigma = kInsideRoundoff * std::numeric_limits<double>::epsilon() *
+                           internal::RowNorm(s->J_g_x, i) * scale;
+      if (s->g[i] < sigma) {
+        pushed[k] = i;
+        shifted[k++] = s->g[i] - sigma;
       }
     }
-    if (k == nh) return Restoration::kStuck;
-    J.conservativeResize(k, Eigen::NoChange);
-    target.conservativeResize(k);
-    BoundedMatrix<MaxK, MaxK> A = internal::Mul(J, J.transpose());
-    double largest = 0.0;
-    for (int i = 0; i < k; ++i) largest = std::max(largest, A(i, i));
-    A.diagonal().array() += std::max(kMinLm * largest, 1e-300);
-    internal::Cholesky<Dynamic, MaxK> chol;
-    if (!chol.Compute(A)) return Restoration::kStuck;
-    const Point trial = s->y - internal::Mul(J.transpose(), chol.Solve(target));
+    if (k == 0) return Restoration::kStuck;
+    BoundedVector<internal::ViolatedRows<M>::MaxK> target(nh + k);
+    for (int i = 0; i < nh; ++i) target[i] = s->h[i];
+    for (int j = 0; j < k; ++j) target[nh + j] = shifted[j];
+    Point step = internal::Zeros<Point>(s->y.size());
+    if (!internal::RegularizedMinNormStep(
+            internal::StackGradients<M>(s->J_h_x, s->J_g_x, internal::Head(pushed, k)), target,
+            kMinLm, 1e-300, &step))
+      return Restoration::kStuck;
+    Point trial = s->y;
+    for (int i = 0; i < trial.size(); ++i) trial[i] += step[i];
     typename M::EqualityValues h;
     typename M::InequalityValues g;
     if (!internal::AllFinite(trial) || cmc.Evaluate(trial, &h, &g) != EvalStatus::kOk ||

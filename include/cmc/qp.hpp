@@ -15,6 +15,8 @@
 // Why not a general QP package: Debian ships none small enough for 3x3 problems on the stack.
 #pragma once
 
+#include <type_traits>
+
 #include <Eigen/Core>
 
 #include "cmc/cone_projection.hpp"
@@ -67,12 +69,20 @@ QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b,
   // With H = L L^T and u = L^T x + L^-1 c:  0.5 x^T H x + c^T x = 0.5 |u|^2 - const.
   const Vector<N> cv = c;
   const Vector<N> Linv_c = llt.SolveL(cv);
+  // G = A L^-T, stored as a bounded-rows matrix: the type of A in the drivers, so that this LDP
+  // and the primal fallback's share one instantiation.
   using GtMat = MatrixMax<N, Dynamic, MaxN, MaxM>;
-  const GtMat Gt = llt.SolveL(GtMat(A.transpose()));  // G = A L^-T
-  const BoundedVector<MaxM> bb = b + internal::Mul(Gt.transpose(), Linv_c);
+  const MatrixMax<Dynamic, N, MaxM, MaxN> G = GtMat(llt.SolveL(GtMat(A.transpose()))).transpose();
+  const BoundedVector<MaxM> bb = b + internal::Mul(G, Linv_c);
   Vector<N> u;
-  info = internal::LeastDistanceDual(Gt.transpose(), bb, &u, active, &lam);
-  const internal::FactoredHessian<HMat, internal::Cholesky<N, MaxN>> hess{H, llt, H.norm()};
+  info = internal::LeastDistanceDual(G, bb, &u, active, &lam);
+  // H in the certificate's own type (a copy only when the caller's has another).
+  using HessMat = MatrixMax<N, N, MaxN, MaxN>;
+  HessMat H_copy;
+  const HessMat* H_ptr = &H_copy;
+  if constexpr (std::is_same_v<HMat, HessMat>) H_ptr = &H;
+  else H_copy = H;
+  const internal::QpHessian<N, MaxN> hess{H_ptr, &llt, internal::Norm(*H_ptr)};
   const auto qp = internal::MakeQpView(hess, cv, A, b);
   if (info.status == QpStatus::kSolved || info.status == QpStatus::kMaxIterations) {
     xv = llt.SolveLt(Vector<N>(u - Linv_c));

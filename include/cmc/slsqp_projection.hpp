@@ -501,8 +501,8 @@ class SlsqpProjection {
         failure = RetractionStatus::kEvaluationFailed;
         break;
       }
-      const internal::ViolatedRows<M> v(s.h, s.g, s.J_h_x, s.J_g_x, n);
-      const internal::ViolatedRows<M> v0(start.h, start.g, start.J_h_x, start.J_g_x, n);
+      const internal::ViolatedRows<M> v(s.h, s.g, s.J_h_x, s.J_g_x);
+      const internal::ViolatedRows<M> v0(start.h, start.g, start.J_h_x, start.J_g_x);
       // Stationary violation above the tolerance: a local minimum (the set looks empty) or a
       // saddle (a symmetric start). Step off along the null space of J_V and run again. A run
       // that did not even halve theta counts as no progress: from ~1e9 away SLSQP can stop
@@ -634,11 +634,10 @@ class SlsqpProjection {
   // when theta decreased.
   template <class M>
   bool Restore(const M& cmc, int max_steps, Values<M>* s, int* iterations) const {
-    const int n = static_cast<int>(s->x.size());
     const double theta_start = internal::ViolationTheta(s->h, s->g);
     for (int k = 0; k < max_steps; ++k) {
       if (M::Violation(s->h, s->g) <= options_.tolerances.feasibility) break;
-      const internal::ViolatedRows<M> v(s->h, s->g, s->J_h_x, s->J_g_x, n);
+      const internal::ViolatedRows<M> v(s->h, s->g, s->J_h_x, s->J_g_x);
       const typename M::Point step = v.LevenbergMarquardtStep(1e-10);
       if (!internal::AllFinite(step)) break;
       const double theta0 = v.theta();
@@ -646,7 +645,7 @@ class SlsqpProjection {
       // violation above zero (the half-sphere from (0, 0, -2) has one on the z axis) the
       // decrease per step is tiny next to theta, and the restoration must still reach it so
       // that the perturbation off it can run.
-      const double predicted = theta0 - 0.5 * (v.c + v.J.lazyProduct(step)).squaredNorm();
+      const double predicted = theta0 - v.ModelTheta(step);
 #ifdef CMC_PW_TRACE
       std::fprintf(stderr, "  restore k %d rows %d theta %g predicted %g |step| %g\n", k,
                    v.rows(), theta0, predicted, step.norm());

@@ -138,21 +138,16 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
   }
   const int n = N - nh;
   // 1. Q R = grad h. B is Q's last n columns; eq. 5 for the equalities is the diagonal of R.
-  internal::HouseholderQr<M::kAmbientSize, M::kNumEqualities> eq;
-  constexpr bool kHasEqualities = M::kNumEqualities != 0;
-  if constexpr (kHasEqualities) {
-    eq.Compute(ts->J_h_x.transpose());
-    for (int j = 0; j < nh; ++j) {
-      if (!(std::abs(eq.R(j, j)) > tol.rank * internal::RowNorm(ts->J_h_x, j))) {
-        ts->active.resize(0);
-        ts->degenerate.resize(0);
-        return ts->status = FrameStatus::kEqualityRankDeficient;
-      }
-    }
+  // (The retraction's QR type and stack: one instantiation of each per CMC type.)
+  internal::ConstraintQrFor<M> eq;
+  eq.Compute(internal::StackGradients<M>(ts->J_h_x, ts->J_g_x, IndexList<M::kNumInequalities>(0)),
+             tol.rank);
+  if (!eq.full_rank()) {
+    ts->active.resize(0);
+    ts->degenerate.resize(0);
+    return ts->status = FrameStatus::kEqualityRankDeficient;
   }
-  internal::SetZero(&ts->basis, N, n);
-  ts->basis.bottomRows(n).setIdentity();
-  if constexpr (kHasEqualities) eq.ApplyQToColumns(&ts->basis, nh);
+  eq.NullSpace(nh, &ts->basis);
   // 2. Every inequality in tangent coordinates, T_i = grad g_i^T B: the last n entries of
   // Q^T grad g_i, since B^T is the last n rows of Q^T (nh reflections per row instead of an
   // N x n product). T_i is what the active test, the cone and the step's rows all use.
@@ -162,7 +157,7 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
     for (int i = 0; i < ng; ++i) {
       Vector<M::kAmbientSize> c = ts->J_g_x.row(i).transpose();
       ts->gradient_norms[i] = internal::Norm(c);
-      if constexpr (kHasEqualities) eq.ApplyQt(&c, nh);
+      eq.ApplyQt(&c, nh);
       for (int j = 0; j < n; ++j) ts->tangent_rows(i, j) = c[nh + j];
     }
   }
@@ -206,8 +201,10 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
     if (na > n) {
       ts->status = FrameStatus::kActiveRankDeficient;
     } else if (na > 0) {
+      // K^T as the step QP's KKT factor stores its columns: one QR instantiation for both.
       internal::HouseholderQr<M::kTangentSize, M::kNumInequalities> act;
-      act.Compute(ts->cone.transpose());
+      act.Compute(MatrixMax<M::kTangentSize, Dynamic, M::kTangentSize, M::kNumInequalities>(
+          ts->cone.transpose()));
       for (int k = 0; k < na; ++k)
         if (!(std::abs(act.R(k, k)) > tol.rank * ts->gradient_norms[ts->active[k]]))
           ts->status = FrameStatus::kActiveRankDeficient;

@@ -51,6 +51,13 @@ class ConstraintQr {
     if (cols_ > 0 && k > 0) qr_.ApplyQToColumns(basis, k);
   }
 
+  /// v = Q^T v restricted to the first k reflections (the last N - k entries are v's
+  /// coordinates in the null-space basis of NullSpace(k)).
+  template <class V>
+  void ApplyQt(V* v, int k) const {
+    if (cols_ > 0 && k > 0) qr_.ApplyQt(v, k);
+  }
+
   /// d = argmin |d| s.t. A^T d = rhs, for A of full column rank (the min-norm Newton step).
   Vector<N> MinNormSolve(const Coeffs& rhs) const {
     Vector<N> d = internal::Zeros<Vector<N>>(rows_);

@@ -3,7 +3,7 @@
 // SolveConvexQp, which are all  min 0.5 x^T H x + c^T x  s.t.  A x >= b  (H = I, c = -d, b = 0
 // for the cone; H = I, c = 0 for the LDP).
 //
-//   const auto qp = internal::MakeQpView(internal::IdentityHessian{}, c, A, b);
+//   const auto qp = internal::MakeQpView(internal::IdentityHessianFor<AMat>{}, c, A, b);
 //   QpStatus s = internal::Certify(qp, dual_status, &working, &x, &lambda);
 //
 // Why a certificate: the dual (NNLS) answers are exact only up to a cancellation that grows with
@@ -28,39 +28,34 @@ namespace cmc::internal {
 // answer of any problem the duals can represent passes.
 inline constexpr double kKktTolerance = 1e-10;
 
-// H = I (projections, least-distance programs).
-struct IdentityHessian {
-  template <class V>
-  V Apply(const V& x) const { return x; }
-  template <class V>
-  V SolveL(V v) const { return v; }
-  template <class V>
-  V SolveLt(V v) const { return v; }
-  double Norm() const { return 1.0; }
-};
-
-// H = L L^T from a Cholesky factor the caller already has.
-template <class HMat, class Factor>
-struct FactoredHessian {
-  const HMat& H;
-  const Factor& llt;
-  double norm;  // |H|_F, the scale of H x in the stationarity test
+// H of the QP: I (projections, least-distance programs: H == nullptr) or H = L L^T with a
+// Cholesky factor the caller already has. One type for both, so that a program's cone
+// projections and step QPs share one instantiation of every routine below.
+template <int N, int MaxN = N>
+struct QpHessian {
+  const MatrixMax<N, N, MaxN, MaxN>* H = nullptr;  // nullptr: H = I
+  const Cholesky<N, MaxN>* llt = nullptr;
+  double norm = 1.0;  // the scale of H x in the stationarity test: |H|_F, or 1 for I
 
   template <class V>
-  V Apply(const V& x) const { return V(internal::Mul(H, x)); }
+  V Apply(const V& x) const { return H == nullptr ? x : V(internal::Mul(*H, x)); }
   template <class V>
-  V SolveL(V v) const { return llt.SolveL(std::move(v)); }
+  V SolveL(V v) const { return llt == nullptr ? v : llt->SolveL(std::move(v)); }
   template <class V>
-  V SolveLt(V v) const { return llt.SolveLt(std::move(v)); }
+  V SolveLt(V v) const { return llt == nullptr ? v : llt->SolveLt(std::move(v)); }
   double Norm() const { return norm; }
 };
+
+// H = I for a problem in the columns of A.
+template <class AMat>
+using IdentityHessianFor = QpHessian<AMat::ColsAtCompileTime, AMat::MaxColsAtCompileTime>;
 
 // min 0.5 x^T H x + c^T x s.t. A x >= b as the certificate and the polish see it: the data as
 // given (references: they must outlive the view) and the row norms |a_i|, computed once.
 template <class Hess, class CVec, class AMat, class BVec>
 struct QpView {
   static constexpr int kMaxRows = AMat::MaxRowsAtCompileTime;
-  const Hess& H;
+  Hess H;  // a QpHessian: two pointers and a number
   const CVec& c;
   const AMat& A;
   const BVec& b;
