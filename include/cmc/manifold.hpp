@@ -103,9 +103,13 @@ EvalStatus EvaluateStack(const Tuple& fs, const X& x, Y* y, Jac* J, int rows) {
     } else {
       Matrix<Out, In> Ji;
       status = EvaluateJacobian(f, x, &yi, &Ji);
-      if (status == EvalStatus::kOk) J->middleRows(offset, m) = Ji;
+      // Entry loops: a block assignment is a set of instantiations per functor size.
+      if (status == EvalStatus::kOk)
+        for (int j = 0; j < Ji.cols(); ++j)
+          for (int i = 0; i < m; ++i) (*J)(offset + i, j) = Ji(i, j);
     }
-    if (status == EvalStatus::kOk) y->segment(offset, m) = yi;
+    if (status == EvalStatus::kOk)
+      for (int i = 0; i < m; ++i) (*y)[offset + i] = yi[i];
     offset += m;
   });
   return status;
@@ -342,16 +346,19 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
       const Point b = frame.basis.col(j);
       Point cj;
       double step = eps;
-      s = ConstraintGradientTimesMultipliers(frame, Point(x + step * b), &cj);
+      s = ConstraintGradientTimesMultipliers(frame, internal::AddScaled(x, step, b), &cj);
       if (s != EvalStatus::kOk) {
         step = -eps;
-        s = ConstraintGradientTimesMultipliers(frame, Point(x + step * b), &cj);
+        s = ConstraintGradientTimesMultipliers(frame, internal::AddScaled(x, step, b), &cj);
       }
       ++*evaluations;
       if (s != EvalStatus::kOk) return s;
-      C.col(j) = internal::Mul(frame.basis.transpose(), Point((cj - c0) / step));
+      const Point dc = internal::DividedDifference(cj, c0, step);
+      for (int i = 0; i < n; ++i) C(i, j) = internal::ColDot(frame.basis, i, dc);
     }
-    A->block(offset, offset, n, n) -= 0.5 * (C + C.transpose());
+    internal::Symmetrize(&C);
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) (*A)(offset + i, offset + j) -= C(i, j);
     return EvalStatus::kOk;
   }
 
@@ -367,14 +374,14 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
     if constexpr (kNumInequalities != 0) {
       const int ng = num_inequalities_;
       const int n = static_cast<int>(frame.basis.cols());
-      G->block(row, col, ng, n) = frame.tangent_rows;
-      g->segment(row, ng) = frame.g;
+      internal::CopyInto(frame.tangent_rows, row, col, G);
+      for (int i = 0; i < ng; ++i) (*g)[row + i] = frame.g[i];
       for (int k = 0; k < frame.degenerate.size(); ++k)
-        G->block(row + frame.degenerate[k], col, 1, n).setZero();
+        for (int j = 0; j < n; ++j) (*G)(row + frame.degenerate[k], col + j) = 0.0;
       for (int i = 0; i < ng; ++i) {
         if (frame.g[i] > 0.0 &&
             internal::RowNorm(frame.tangent_rows, i) < internal::kMinStepRowSine * frame.gradient_norms[i])
-          G->block(row + i, col, 1, n).setZero();
+          for (int j = 0; j < n; ++j) (*G)(row + i, col + j) = 0.0;
       }
     } else {
       (void)frame, (void)row, (void)col, (void)G, (void)g;

@@ -61,16 +61,12 @@ namespace cmc {
 
 namespace internal {
 
-// The rows restoration drives to zero at one point: every equality and the violated
-// inequalities, c_V = [h; g_i < 0] with their gradients J_V. theta = 0.5 |c_V|^2 is the smooth
-// violation measure whose stationary points above the tolerance mean "the set looks empty"
-// (or a symmetric start). Shared by both retraction policies.
-// d = -J^T (J J^T + mu I)^-1 c with J^T = Jt and mu = max(lm max_i |J_i|^2, floor): the
+// d = -J^T (J J^T + mu I)^-1 c with J^T = Jt and mu = max(lm max_i |J_i|^2, min_shift): the
 // Gauss-Newton step of least norm on 0.5 |c + J d|^2, regularized (the least-squares one where
-// rows are dependent). False when J is zero or J J^T + mu I is not numerically positive
-// definite.
+// rows are dependent). False, with *d untouched, when J has no rows, when every |J_i|^2 is zero
+// (or underflows, or is NaN) or when J J^T + mu I is not numerically positive definite.
 template <class Stack, class Coeffs, class Point>
-bool RegularizedMinNormStep(const Stack& Jt, const Coeffs& c, double lm, double floor,
+bool RegularizedMinNormStep(const Stack& Jt, const Coeffs& c, double lm, double min_shift,
                             Point* d) {
   constexpr int MaxK = Stack::MaxColsAtCompileTime;
   const int n = static_cast<int>(Jt.rows());
@@ -86,7 +82,7 @@ bool RegularizedMinNormStep(const Stack& Jt, const Coeffs& c, double lm, double 
     largest = std::max(largest, A(j, j));
   }
   if (!(largest > 0.0)) return false;
-  const double mu = std::max(lm * largest, floor);
+  const double mu = std::max(lm * largest, min_shift);
   for (int i = 0; i < k; ++i) A(i, i) += mu;
   Cholesky<Dynamic, MaxK> chol;
   if (!chol.Compute(A)) return false;
@@ -146,8 +142,7 @@ struct ViolatedRows {
   /// when J is.
   Point LevenbergMarquardtStep(double lm) const {
     Point d = internal::Zeros<Point>(Jt.rows());
-    if (rows() == 0 || !RegularizedMinNormStep(Jt, c, lm, 0.0, &d))
-      return internal::Zeros<Point>(Jt.rows());
+    RegularizedMinNormStep(Jt, c, lm, 0.0, &d);
     return d;
   }
 };
@@ -419,14 +414,16 @@ class NewtonProjection {
       Matrix<N, M::kTangentSize> Nb;
       const int nt = static_cast<int>(s.y.size()) - nh;
       if constexpr (M::kTangentSize != 0) qr.NullSpace(nh, &Nb);
-      typename Qr::Coeffs minus_h = -s.h;
+      typename Qr::Coeffs minus_h(nh);
+      for (int i = 0; i < nh; ++i) minus_h[i] = -s.h[i];
       const Point d_p = qr.MinNormSolve(minus_h);
-      const Point r = z - s.y;
+      const Point r = internal::AddScaled(z, -1.0, s.y);
       // Hessian of the projection's Lagrangian, H = I - sum nu_i hess h_i - sum lambda_j hess g_j,
       // from the previous step's multipliers: with it the iteration converges quadratically;
       // with H = I (the first step, or when H is not positive definite on the null space) it
       // is Gauss-Newton, linear with a rate that grows with the distance to M.
-      Matrix<N, N> H = Matrix<N, N>::Identity(s.y.size(), s.y.size());
+      Matrix<N, N> H;
+      internal::SetIdentity(&H, s.y.size());
       bool curved = false;
       if (have_multipliers && nt > 0) {
         // The constraint Hessians are differenced once and reused while y stays close to where
@@ -434,7 +431,7 @@ class NewtonProjection {
         if (!curvature.valid ||
             (s.y - curvature.at).norm() > kCurvatureRefresh * (1.0 + internal::Norm(s.y)))
           curvature.Compute(cmc, s);
-        H -= curvature.Weighted(nu, lambda);
+        curvature.SubtractWeighted(nu, lambda, &H);
         curved = true;
       }
       Point d = d_p;
@@ -464,18 +461,20 @@ class NewtonProjection {
           if (!chol.Compute(W)) curved = false;
         }
         const auto gauss_newton = [&]() {
-          H.setIdentity();
-          W.setIdentity(nt, nt);
-          c.noalias() = internal::Mul(Nb.transpose(), Point(d_p - r));
+          internal::SetIdentity(&H, s.y.size());
+          internal::SetIdentity(&W, nt);
+          c.noalias() = internal::Mul(Nb.transpose(), internal::AddScaled(d_p, -1.0, r));
           chol.Compute(W);
         };
         if (!curved) gauss_newton();
         if constexpr (NG == 0) {
-          d = d_p + internal::Mul(Nb, chol.Solve(Vector<M::kTangentSize>(-c)));
+          const Vector<M::kTangentSize> w = chol.Solve(c);
+          d = internal::AddScaled(d_p, -1.0, internal::Mul(Nb, w));
           solved = true;
         } else {
           BoundedRowsMatrix<NG, M::kTangentSize> G = internal::Mul(s.J_g_x, Nb);
-          BoundedVector<NG> b = -s.g - internal::Mul(s.J_g_x, d_p);
+          BoundedVector<NG> b = internal::Mul(s.J_g_x, d_p);
+          for (int i = 0; i < ng; ++i) b[i] = -s.g[i] - b[i];
           // A row that the normal step already satisfies and whose gradient is (nearly) normal
           // to {h = 0} touches the set tangentially (the unit circle with y >= -1 at (0, -1)):
           // its null-space row is noise that would block one direction along the set where
@@ -501,7 +500,7 @@ class NewtonProjection {
             qp = SolveConvexQp(W, c, G, b, &w, &working, &lambda);
           }
           if (qp.status == QpStatus::kSolved || qp.status == QpStatus::kMaxIterations) {
-            d = d_p + internal::Mul(Nb, w);
+            d = internal::AddScaled(d_p, 1.0, internal::Mul(Nb, w));
             solved = qp.status == QpStatus::kSolved;
           } else {
             qp_failed = true;
@@ -528,9 +527,9 @@ class NewtonProjection {
       // Multipliers of this step (equalities by least squares on the QP's stationarity
       // H d + y - z = J_h^T nu + J_g^T lambda): they give the next Hessian and the penalty rho.
       {
-        Point resid = internal::Mul(H, d) - r;
+        Point resid = internal::AddScaled(internal::Mul(H, d), -1.0, r);
         if constexpr (NG != 0) {
-          if (ng > 0) resid -= internal::Mul(s.J_g_x.transpose(), lambda);
+          if (ng > 0) resid = internal::AddScaled(resid, -1.0, internal::Mul(s.J_g_x.transpose(), lambda));
         }
         nu = qr.LeastSquares(resid);
         // Plain loops: GCC 12 warns (-Warray-bounds) on Eigen's reduction over a 1-vector.
@@ -556,13 +555,17 @@ class NewtonProjection {
                               typename M::InequalityValues* gt) {
         if (cmc.Evaluate(yt, ht, gt) != EvalStatus::kOk)
           return std::numeric_limits<double>::infinity();
-        const Point dt = yt - s.y;
-        return dt.dot(0.5 * dt - r) + rho * (L1(*ht, *gt) - l1_0);
+        double distance_change = 0.0;  // dt.(dt/2 - r), dt = yt - y
+        for (int i = 0; i < yt.size(); ++i) {
+          const double dt = yt[i] - s.y[i];
+          distance_change += dt * (0.5 * dt - r[i]);
+        }
+        return distance_change + rho * (L1(*ht, *gt) - l1_0);
       };
 
       typename M::EqualityValues ht;
       typename M::InequalityValues gt;
-      Point trial = s.y + d;
+      Point trial = internal::AddScaled(s.y, 1.0, d);
       double dphi = merit_change(trial, &ht, &gt);
       if constexpr (NG != 0) {
         // A row left out as tangent that the step crosses by far more than the step leaves
@@ -590,9 +593,9 @@ class NewtonProjection {
                     tol.rank);
         if (soc.full_rank()) {
           typename Qr::Coeffs rhs(nh + nk);
-          rhs.head(nh) = -ht;
+          for (int i = 0; i < nh; ++i) rhs[i] = -ht[i];
           for (int j = 0; j < nk; ++j) rhs[nh + j] = -gt[kept[j]];
-          const Point corrected = trial + soc.MinNormSolve(rhs);
+          const Point corrected = internal::AddScaled(trial, 1.0, soc.MinNormSolve(rhs));
           typename M::EqualityValues hc;
           typename M::InequalityValues gc;
           const double dphic = merit_change(corrected, &hc, &gc);
@@ -607,7 +610,7 @@ class NewtonProjection {
       double alpha = 1.0;
       for (int k = 0; !accepted && k < options_.max_backtracks; ++k) {
         alpha *= 0.5;
-        trial = s.y + alpha * d;
+        trial = internal::AddScaled(s.y, alpha, d);
         dphi = merit_change(trial, &ht, &gt);
         accepted = dphi <= alpha * armijo;
       }
@@ -705,7 +708,7 @@ class NewtonProjection {
 
   // The Hessians of every constraint at one point, by forward differences of the AD Jacobians
   // (one Jacobian per coordinate; ~1e-8 relative accuracy, which keeps the convergence fast).
-  // Weighted(nu, lambda) = hess(nu . h + lambda . g), symmetrized.
+  // SubtractWeighted(nu, lambda, &H): H -= hess(nu . h + lambda . g), symmetrized.
   template <class M>
   struct ConstraintHessians {
     static constexpr int N = M::kAmbientSize;
@@ -729,28 +732,33 @@ class NewtonProjection {
         if (cmc.EvaluateJacobians(t.y, &t.h, &t.g, &t.J_h_x, &t.J_g_x) != EvalStatus::kOk) return;
         if constexpr (M::kNumEqualities != 0) {
           for (int i = 0; i < nh; ++i)
-            hessians.col(i * n + j) = (t.J_h_x.row(i) - s.J_h_x.row(i)).transpose() / eps;
+            for (int r = 0; r < n; ++r)
+              hessians(r, i * n + j) = (t.J_h_x(i, r) - s.J_h_x(i, r)) / eps;
         }
         if constexpr (M::kNumInequalities != 0) {
           for (int i = nh; i < k; ++i)
-            hessians.col(i * n + j) =
-                (t.J_g_x.row(i - nh) - s.J_g_x.row(i - nh)).transpose() / eps;
+            for (int r = 0; r < n; ++r)
+              hessians(r, i * n + j) = (t.J_g_x(i - nh, r) - s.J_g_x(i - nh, r)) / eps;
         }
       }
       valid = true;
     }
 
     template <class Nu, class Lambda>
-    Matrix<N, N> Weighted(const Nu& nu, const Lambda& lambda) const {
+    void SubtractWeighted(const Nu& nu, const Lambda& lambda, Matrix<N, N>* H) const {
+      if (!valid) return;
       const int n = static_cast<int>(at.size());
-      Matrix<N, N> C = internal::Zeros<Matrix<N, N>>(n, n);
-      if (!valid) return C;
       const int nh = static_cast<int>(nu.size());
-      for (int i = 0; i < nh; ++i)
-        if (nu[i] != 0.0) C += nu[i] * hessians.middleCols(i * n, n);
-      for (int i = 0; i < lambda.size(); ++i)
-        if (lambda[i] != 0.0) C += lambda[i] * hessians.middleCols((nh + i) * n, n);
-      return 0.5 * (C + C.transpose());
+      const int k = nh + static_cast<int>(lambda.size());
+      Matrix<N, N> C = internal::Zeros<Matrix<N, N>>(n, n);
+      for (int i = 0; i < k; ++i) {
+        const double w = i < nh ? nu[i] : lambda[i - nh];
+        if (w == 0.0) continue;
+        for (int col = 0; col < n; ++col)
+          for (int r = 0; r < n; ++r) C(r, col) += w * hessians(r, i * n + col);
+      }
+      for (int col = 0; col < n; ++col)
+        for (int r = 0; r < n; ++r) (*H)(r, col) -= 0.5 * (C(r, col) + C(col, r));
     }
   };
 
@@ -775,10 +783,13 @@ class NewtonProjection {
       for (int attempt = 0; attempt <= options_.max_backtracks; ++attempt) {
         Point step = v.LevenbergMarquardtStep(*lm);
         const double length = internal::Norm(step);
-        if (length > kMaxRestorationStep * scale) step *= kMaxRestorationStep * scale / length;
+        if (length > kMaxRestorationStep * scale) {
+          const double shrink = kMaxRestorationStep * scale / length;
+          for (int i = 0; i < step.size(); ++i) step[i] *= shrink;
+        }
         // Decrease of the linear model 0.5 |c + J d|^2.
         const double predicted = theta0 - v.ModelTheta(step);
-        const Point trial = s->y + step;
+        const Point trial = internal::AddScaled(s->y, 1.0, step);
         if (predicted > 0.0 && internal::AllFinite(step) &&
             cmc.Evaluate(trial, &h, &g) == EvalStatus::kOk) {
           const double theta = internal::ViolationTheta(h, g);
@@ -807,7 +818,7 @@ class NewtonProjection {
     for (int attempt = 0; attempt < null.kCandidates; ++attempt) {
       Point p = internal::Zeros<Point>(s->y.size());  // (Direction fills it; GCC cannot see that)
       if (!null.Direction((*perturbations + attempt) % null.kCandidates, descent, &p)) continue;
-      const Point trial = s->y + (kPerturbation * scale) * p;
+      const Point trial = internal::AddScaled(s->y, kPerturbation * scale, p);
       typename M::EqualityValues h;
       typename M::InequalityValues g;
       if (cmc.Evaluate(trial, &h, &g) != EvalStatus::kOk) continue;

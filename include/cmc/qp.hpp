@@ -72,7 +72,7 @@ QpInfo SolveConvexQp(const HMat& H, const CVec& c, const AMat& A, const BVec& b,
   // G = A L^-T, stored as a bounded-rows matrix: the type of A in the drivers, so that this LDP
   // and the primal fallback's share one instantiation.
   using GtMat = MatrixMax<N, Dynamic, MaxN, MaxM>;
-  const MatrixMax<Dynamic, N, MaxM, MaxN> G = GtMat(llt.SolveL(GtMat(A.transpose()))).transpose();
+  const MatrixMax<Dynamic, N, MaxM, MaxN> G = llt.SolveL(GtMat(A.transpose())).transpose();
   const BoundedVector<MaxM> bb = b + internal::Mul(G, Linv_c);
   Vector<N> u;
   info = internal::LeastDistanceDual(G, bb, &u, active, &lam);

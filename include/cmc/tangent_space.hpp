@@ -106,10 +106,13 @@ typename ConstraintQrFor<M>::Stack StackGradients(const typename M::EqualityJaco
   const int nh = static_cast<int>(J_h_x.rows());
   const int k = static_cast<int>(rows.size());
   typename ConstraintQrFor<M>::Stack A(J_h_x.cols(), nh + k);
-  A.leftCols(nh) = J_h_x.transpose();
+  const int n = static_cast<int>(J_h_x.cols());
+  for (int j = 0; j < nh; ++j)
+    for (int i = 0; i < n; ++i) A(i, j) = J_h_x(j, i);
   // (Fixed zero-row matrices make Eigen reject row access at compile time, hence the guard.)
   if constexpr (M::kNumInequalities != 0) {
-    for (int j = 0; j < k; ++j) A.col(nh + j) = J_g_x.row(rows[j]).transpose();
+    for (int j = 0; j < k; ++j)
+      for (int i = 0; i < n; ++i) A(i, nh + j) = J_g_x(rows[j], i);
   }
   return A;
 }
@@ -192,7 +195,8 @@ FrameStatus ComputeTangentSpace(const M& cmc, const typename M::Point& x, const 
   ts->cone_working_set = warm;
   ts->cone.resize(na, n);
   if constexpr (M::kNumInequalities != 0) {
-    for (int k = 0; k < na; ++k) ts->cone.row(k) = ts->tangent_rows.row(ts->active[k]);
+    for (int k = 0; k < na; ++k)
+      for (int j = 0; j < n; ++j) ts->cone(k, j) = ts->tangent_rows(ts->active[k], j);
   }
   // 4. eq. 5 for the active rows: the part of grad g_k orthogonal to grad h and to the active
   // rows before it is the k-th diagonal entry of a QR of K^T. Degenerate rows fail it too.

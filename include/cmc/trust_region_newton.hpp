@@ -79,16 +79,17 @@ struct LagrangianNewtonModel {
       // Forward difference; backward where the functors cannot be evaluated ahead (a domain
       // boundary such as sqrt at 0).
       double h = eps;
-      s = LagrangianGradient(manifold, cost, *frame, Point(x + h * b), &gj);
+      s = LagrangianGradient(manifold, cost, *frame, internal::AddScaled(x, h, b), &gj);
       if (s != EvalStatus::kOk) {
         h = -eps;
-        s = LagrangianGradient(manifold, cost, *frame, Point(x + h * b), &gj);
+        s = LagrangianGradient(manifold, cost, *frame, internal::AddScaled(x, h, b), &gj);
       }
       ++summary->gradient_evaluations;
       if (s != EvalStatus::kOk) return s;
-      model->col(j) = manifold.ToTangent(*frame, Point((gj - g0) / h));
+      const Tangent column = manifold.ToTangent(*frame, internal::DividedDifference(gj, g0, h));
+      for (int i = 0; i < n; ++i) (*model)(i, j) = column[i];
     }
-    *model = 0.5 * (*model + model->transpose()).eval();
+    internal::Symmetrize(model);
     return EvalStatus::kOk;
   }
 };

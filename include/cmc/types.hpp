@@ -10,6 +10,7 @@
 //   cmc::BoundedVector<4> active;                // 0..4 entries, storage on the stack
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <type_traits>
 
@@ -140,6 +141,45 @@ P Zeros(Eigen::Index rows, Eigen::Index cols) {
   P m(rows, cols);
   Fill(m, 0.0);
   return m;
+}
+// x + a y and (x - y) / d for vectors, as loops with a plain result of x's type: each shape of
+// Eigen expression is a set of instantiations per operand type. (x + 1 y and x + (-1) y round
+// as x + y and x - y do.)
+template <class X, class Y>
+X AddScaled(const X& x, double a, const Y& y) {
+  X r = x;
+  for (Eigen::Index i = 0; i < r.size(); ++i) r.coeffRef(i) += a * y.coeff(i);
+  return r;
+}
+template <class X, class Y>
+X DividedDifference(const X& x, const Y& y, double d) {
+  X r = x;
+  for (Eigen::Index i = 0; i < r.size(); ++i) r.coeffRef(i) = (x.coeff(i) - y.coeff(i)) / d;
+  return r;
+}
+// m = (m + m^T) / 2 for a square m.
+template <class D>
+void Symmetrize(D* m) {
+  for (Eigen::Index j = 0; j < m->cols(); ++j)
+    for (Eigen::Index i = 0; i < j; ++i)
+      m->coeffRef(i, j) = m->coeffRef(j, i) = 0.5 * (m->coeff(i, j) + m->coeff(j, i));
+}
+// m = the n x n identity (resized).
+template <class D>
+void SetIdentity(D* m, Eigen::Index n) {
+  SetZero(m, n, n);
+  for (Eigen::Index i = 0; i < n; ++i) m->coeffRef(i, i) = 1.0;
+}
+// m(i, i) += value for every i.
+template <class D>
+void AddToDiagonal(D* m, double value) {
+  for (Eigen::Index i = 0; i < std::min(m->rows(), m->cols()); ++i) m->coeffRef(i, i) += value;
+}
+// dst = src (any shapes of equal size, entry by entry), into a block of dst at (row, col).
+template <class D, class S>
+void CopyInto(const S& src, Eigen::Index row, Eigen::Index col, D* dst) {
+  for (Eigen::Index j = 0; j < src.cols(); ++j)
+    for (Eigen::Index i = 0; i < src.rows(); ++i) dst->coeffRef(row + i, col + j) = src.coeff(i, j);
 }
 // Storage order Eigen accepts: a matrix whose (maximum) shape is a row vector must be
 // row-major, one whose (maximum) shape is a column vector column-major.

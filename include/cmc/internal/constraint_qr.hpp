@@ -41,17 +41,18 @@ class ConstraintQr {
   int first_dependent() const { return first_dependent_; }
   bool full_rank() const { return first_dependent_ < 0; }
 
-  /// Orthonormal basis of the complement of the span of the first k columns (N x (N - k)).
-  /// Only the first k reflections act on it, so it does not depend on the later columns.
+  /// Orthonormal basis of the complement of the span of the first k <= cols() columns
+  /// (N x (N - k)). Only the first k reflections act on it, so it does not depend on the later
+  /// columns.
   template <int Cols>
   void NullSpace(int k, Matrix<N, Cols>* basis) const {
     const int n = rows_ - k;
     internal::SetZero(basis, rows_, n);
-    basis->bottomRows(n).setIdentity();
+    for (int j = 0; j < n; ++j) (*basis)(k + j, j) = 1.0;
     if (cols_ > 0 && k > 0) qr_.ApplyQToColumns(basis, k);
   }
 
-  /// v = Q^T v restricted to the first k reflections (the last N - k entries are v's
+  /// v = Q^T v restricted to the first k <= cols() reflections (the last N - k entries are v's
   /// coordinates in the null-space basis of NullSpace(k)).
   template <class V>
   void ApplyQt(V* v, int k) const {
@@ -62,7 +63,8 @@ class ConstraintQr {
   Vector<N> MinNormSolve(const Coeffs& rhs) const {
     Vector<N> d = internal::Zeros<Vector<N>>(rows_);
     if (cols_ == 0) return d;
-    d.head(cols_) = qr_.SolveRt(rhs, cols_);
+    const auto t = qr_.SolveRt(rhs, cols_);
+    for (int i = 0; i < cols_; ++i) d[i] = t[i];
     qr_.ApplyQ(&d);
     return d;
   }

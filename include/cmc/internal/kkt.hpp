@@ -51,7 +51,8 @@ template <class AMat>
 using IdentityHessianFor = QpHessian<AMat::ColsAtCompileTime, AMat::MaxColsAtCompileTime>;
 
 // min 0.5 x^T H x + c^T x s.t. A x >= b as the certificate and the polish see it: the data as
-// given (references: they must outlive the view) and the row norms |a_i|, computed once.
+// given (references, and H's pointers: all must outlive the view) and the row norms |a_i|,
+// computed once.
 template <class Hess, class CVec, class AMat, class BVec>
 struct QpView {
   static constexpr int kMaxRows = AMat::MaxRowsAtCompileTime;

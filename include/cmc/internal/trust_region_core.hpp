@@ -106,7 +106,7 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
   Cholesky<N, MaxN> llt;
   auto definite = [&](const Square& M) {
     Square H = M;
-    H.diagonal().array() += floor;
+    internal::AddToDiagonal(&H, floor);
     return llt.Compute(H);
   };
   if (definite(*A)) return;
@@ -354,7 +354,8 @@ class DenseSubproblem {
     internal::SetZero(&G_, ng_, n_);
     internal::SetZero(&gvals_, ng_);
     manifold_.InequalityRows(frame_, 0, 0, &G_, &gvals_);
-    scale_ = std::max(1.0, n_ > 0 ? A_.diagonal().cwiseAbs().maxCoeff() : 1.0);
+    scale_ = 1.0;  // max(1, max_i |A_ii|)
+    for (int i = 0; i < n_; ++i) scale_ = std::max(scale_, std::abs(A_(i, i)));
     if constexpr (!Model::kSemidefinite) {  // a Gauss-Newton J^T J needs none of this
       if (ng_ > 0) {
         internal::SetZero(&multipliers_, ng_);
@@ -379,7 +380,7 @@ class DenseSubproblem {
 
   QpInfo SolveStep(double lambda) {
     Square H = A_;
-    H.diagonal().array() += lambda;
+    internal::AddToDiagonal(&H, lambda);
     const BoundedVector<ng_max> b = -gvals_.cwiseMax(0.0);
     return SolveConvexQp(H, d_, G_, b, &theta_, &working_);
   }
