@@ -529,7 +529,8 @@ class NewtonProjection {
       {
         Point resid = internal::AddScaled(internal::Mul(H, d), -1.0, r);
         if constexpr (NG != 0) {
-          if (ng > 0) resid = internal::AddScaled(resid, -1.0, internal::Mul(s.J_g_x.transpose(), lambda));
+          if (ng > 0)
+            resid = internal::AddScaled(resid, -1.0, internal::Mul(s.J_g_x.transpose(), lambda));
         }
         nu = qr.LeastSquares(resid);
         // Plain loops: GCC 12 warns (-Warray-bounds) on Eigen's reduction over a 1-vector.

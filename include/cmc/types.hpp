@@ -142,18 +142,18 @@ P Zeros(Eigen::Index rows, Eigen::Index cols) {
   Fill(m, 0.0);
   return m;
 }
-// x + a y and (x - y) / d for vectors, as loops with a plain result of x's type: each shape of
+// x + a y and (x - y) / d for vectors, as loops with a plain result of x's shape: each shape of
 // Eigen expression is a set of instantiations per operand type. (x + 1 y and x + (-1) y round
 // as x + y and x - y do.)
 template <class X, class Y>
-X AddScaled(const X& x, double a, const Y& y) {
-  X r = x;
+typename X::PlainObject AddScaled(const X& x, double a, const Y& y) {
+  typename X::PlainObject r = x;
   for (Eigen::Index i = 0; i < r.size(); ++i) r.coeffRef(i) += a * y.coeff(i);
   return r;
 }
 template <class X, class Y>
-X DividedDifference(const X& x, const Y& y, double d) {
-  X r = x;
+typename X::PlainObject DividedDifference(const X& x, const Y& y, double d) {
+  typename X::PlainObject r = x;
   for (Eigen::Index i = 0; i < r.size(); ++i) r.coeffRef(i) = (x.coeff(i) - y.coeff(i)) / d;
   return r;
 }
@@ -175,7 +175,7 @@ template <class D>
 void AddToDiagonal(D* m, double value) {
   for (Eigen::Index i = 0; i < std::min(m->rows(), m->cols()); ++i) m->coeffRef(i, i) += value;
 }
-// dst = src (any shapes of equal size, entry by entry), into a block of dst at (row, col).
+// The block of dst at (row, col) with src's shape = src, entry by entry.
 template <class D, class S>
 void CopyInto(const S& src, Eigen::Index row, Eigen::Index col, D* dst) {
   for (Eigen::Index j = 0; j < src.cols(); ++j)
