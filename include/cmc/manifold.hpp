@@ -104,12 +104,9 @@ EvalStatus EvaluateStack(const Tuple& fs, const X& x, Y* y, Jac* J, int rows) {
       Matrix<Out, In> Ji;
       status = EvaluateJacobian(f, x, &yi, &Ji);
       // Entry loops: a block assignment is a set of instantiations per functor size.
-      if (status == EvalStatus::kOk)
-        for (int j = 0; j < Ji.cols(); ++j)
-          for (int i = 0; i < m; ++i) (*J)(offset + i, j) = Ji(i, j);
+      if (status == EvalStatus::kOk) internal::CopyInto(Ji, offset, 0, J);
     }
-    if (status == EvalStatus::kOk)
-      for (int i = 0; i < m; ++i) (*y)[offset + i] = yi[i];
+    if (status == EvalStatus::kOk) internal::CopyInto(yi, offset, 0, y);
     offset += m;
   });
   return status;
@@ -375,7 +372,7 @@ class Cmc<Equalities<Fs...>, Inequalities<Gs...>> {
       const int ng = num_inequalities_;
       const int n = static_cast<int>(frame.basis.cols());
       internal::CopyInto(frame.tangent_rows, row, col, G);
-      for (int i = 0; i < ng; ++i) (*g)[row + i] = frame.g[i];
+      internal::CopyInto(frame.g, row, 0, g);
       for (int k = 0; k < frame.degenerate.size(); ++k)
         for (int j = 0; j < n; ++j) (*G)(row + frame.degenerate[k], col + j) = 0.0;
       for (int i = 0; i < ng; ++i) {

@@ -758,8 +758,9 @@ class NewtonProjection {
         for (int col = 0; col < n; ++col)
           for (int r = 0; r < n; ++r) C(r, col) += w * hessians(r, i * n + col);
       }
+      internal::Symmetrize(&C);
       for (int col = 0; col < n; ++col)
-        for (int r = 0; r < n; ++r) (*H)(r, col) -= 0.5 * (C(r, col) + C(col, r));
+        for (int r = 0; r < n; ++r) (*H)(r, col) -= C(r, col);
     }
   };
 
@@ -848,27 +849,24 @@ class NewtonProjection {
     const int nh = static_cast<int>(s->h.size());
     const int ng = static_cast<int>(s->g.size());
     IndexList<NG> pushed(ng);
-    BoundedVector<NG> shifted(ng);  // g_i - sigma_i of the pushed rows
+    BoundedVector<internal::ViolatedRows<M>::MaxK> target(nh + ng);  // [h; g_i - sigma_i]
+    for (int i = 0; i < nh; ++i) target[i] = s->h[i];
     int k = 0;
     for (int i = 0; i < ng; ++i) {
       const double sigma = kInsideRoundoff * std::numeric_limits<double>::epsilon() *
                            internal::RowNorm(s->J_g_x, i) * scale;
       if (s->g[i] < sigma) {
         pushed[k] = i;
-        shifted[k++] = s->g[i] - sigma;
+        target[nh + k++] = s->g[i] - sigma;
       }
     }
     if (k == 0) return Restoration::kStuck;
-    BoundedVector<internal::ViolatedRows<M>::MaxK> target(nh + k);
-    for (int i = 0; i < nh; ++i) target[i] = s->h[i];
-    for (int j = 0; j < k; ++j) target[nh + j] = shifted[j];
     Point step = internal::Zeros<Point>(s->y.size());
     if (!internal::RegularizedMinNormStep(
-            internal::StackGradients<M>(s->J_h_x, s->J_g_x, internal::Head(pushed, k)), target,
-            kMinLm, 1e-300, &step))
+            internal::StackGradients<M>(s->J_h_x, s->J_g_x, internal::Head(pushed, k)),
+            internal::Head(target, nh + k), kMinLm, 1e-300, &step))
       return Restoration::kStuck;
-    Point trial = s->y;
-    for (int i = 0; i < trial.size(); ++i) trial[i] += step[i];
+    const Point trial = internal::AddScaled(s->y, 1.0, step);
     typename M::EqualityValues h;
     typename M::InequalityValues g;
     if (!internal::AllFinite(trial) || cmc.Evaluate(trial, &h, &g) != EvalStatus::kOk ||
