@@ -23,6 +23,7 @@
 #include <cmc/problem.hpp>
 #include <cmc/sparse/component_frame.hpp>
 #include <cmc/sparse/component_projection.hpp>
+#include <cmc/sparse/constraint_curvature.hpp>
 
 namespace {
 
@@ -164,6 +165,17 @@ std::vector<DenseM::Point> DenseFeasiblePoints(int count, std::mt19937& rng) {
 }
 
 Eigen::MatrixXd Projector(const Eigen::MatrixXd& B) { return B * B.transpose(); }
+
+// The thin Q of Z = Q R with R's diagonal positive (Householder QR, signs fixed): the one
+// orthonormal basis of span(Z) with B^T Z upper triangular and a positive diagonal, which is
+// what a Cholesky QR of Z gives in exact arithmetic.
+Eigen::MatrixXd PositiveQ(const Eigen::MatrixXd& Z) {
+  const Eigen::HouseholderQR<Eigen::MatrixXd> qr(Z);
+  Eigen::MatrixXd Q = qr.householderQ() * Eigen::MatrixXd::Identity(Z.rows(), Z.cols());
+  for (Eigen::Index j = 0; j < Z.cols(); ++j)
+    if (qr.matrixQR()(j, j) < 0.0) Q.col(j) *= -1.0;
+  return Q;
+}
 
 // max |J - central difference| over h and g of component c at y.
 double JacobianError(const cmc::Problem& problem, int c, const Eigen::VectorXd& y) {
@@ -637,9 +649,11 @@ TEST_CASE("sparse frame: same tangent space, active set and cone as the dense pa
     CHECK((f.basis.transpose() * f.basis - Eigen::MatrixXd::Identity(5, 5)).norm() <= 1e-13);
     CHECK((f.eval.J_h_x * f.basis).norm() <= 1e-13);
     CHECK((Projector(f.basis) - Projector(dense.basis)).norm() <= 1e-12);
-    // Z from the split spans the same space, with the identity on the non-basic rows.
-    CHECK((Projector(f.basis) * f.null_space - f.null_space).norm() <=
-          1e-12 * (1.0 + f.null_space.norm()));
+    // Z from the split spans the same space, and B is its Q factor (B = Z R^-1).
+    Eigen::MatrixXd Z;
+    f.reduction.NullSpace(&Z);
+    CHECK((Projector(f.basis) * Z - Z).norm() <= 1e-12 * (1.0 + Z.norm()));
+    CHECK((f.basis - PositiveQ(Z)).norm() <= 1e-12);
     // |T_i|, the active and the degenerate sets.
     for (int i = 0; i < 2; ++i)
       CHECK(std::abs(f.tangent_rows.row(i).norm() - dense.tangent_rows.row(i).norm()) <= 1e-13);
@@ -690,6 +704,89 @@ TEST_CASE("sparse frame: Jacobians against central differences") {
   CHECK(JacobianError(chain.problem, 0, x) <= 1e-6);
   CHECK(JacobianError(chain.problem, 0, Eigen::VectorXd(x + RandomVector(x.size(), rng, 0.1))) <=
         1e-6);
+}
+
+TEST_CASE("sparse curvature: C B from per-factor differences against the component's Jacobians") {
+  // C = sum nu_i hess h_i + sum mu_j hess g_j, checked along the frame's basis against central
+  // differences of the whole component's J^T (nu, mu), with and without a variable scaling.
+  std::mt19937 rng(41);
+  const cmc::Tolerances tol;
+  for (const bool scaled : {false, true}) {
+    Chain chain;
+    const Eigen::VectorXd x = BuildChain(4, false, &chain, rng);
+    const cmc::Problem& problem = chain.problem;
+    const int N = static_cast<int>(x.size());
+    cmc::sparse::ComponentFrame f;
+    Eigen::VectorXd inv_scale;
+    if (scaled) {
+      inv_scale = (RandomVector(N, rng, 1.0).array().abs() + 0.2).matrix();
+      f.inv_scale = inv_scale;
+    }
+    // The frame's own coordinates: y = s (.) x.
+    const Eigen::VectorXd y = scaled ? Eigen::VectorXd(x.cwiseQuotient(inv_scale)) : x;
+    REQUIRE(cmc::IsUsable(cmc::sparse::Linearize(problem, 0, y, tol, &f)));
+    const Eigen::VectorXd nu = RandomVector(f.eval.h.size(), rng);
+    Eigen::VectorXd mu = RandomVector(f.eval.g.size(), rng).cwiseAbs();
+    REQUIRE(mu.size() >= 4);
+    mu.head(mu.size() / 2).setZero();  // inactive inequalities
+    const Eigen::MatrixXd& B = f.basis;
+    // Reference: central differences of J_h^T nu + J_g^T mu along each column of B.
+    const auto lagrangian_gradient = [&](const Eigen::VectorXd& at) {
+      cmc::ComponentEvaluation e;
+      Eigen::VectorXd scratch;
+      REQUIRE(cmc::sparse::EvaluateScaled(problem, 0, at, f.inv_scale, &scratch, &e, true) ==
+              cmc::EvalStatus::kOk);
+      return Eigen::VectorXd(e.J_h_x.transpose() * nu + e.J_g_x.transpose() * mu);
+    };
+    Eigen::MatrixXd reference(N, B.cols());
+    const double h = 1e-5;
+    for (Eigen::Index k = 0; k < B.cols(); ++k)
+      reference.col(k) = (lagrangian_gradient(y + h * B.col(k)) -
+                          lagrangian_gradient(y - h * B.col(k))) / (2.0 * h);
+    // Another orthonormal basis of the same tangent space.
+    Eigen::MatrixXd mix(B.cols(), B.cols());
+    for (Eigen::Index j = 0; j < mix.cols(); ++j)
+      mix.col(j) = RandomVector(static_cast<int>(mix.rows()), rng);
+    const Eigen::MatrixXd rotated = B * PositiveQ(mix);
+    using Method = cmc::sparse::ConstraintCurvature::Method;
+    for (const Method method : {Method::kAuto, Method::kPerFactor, Method::kAlongBasis}) {
+      for (const bool masked : {false, true}) {
+        cmc::sparse::ConstraintCurvature curvature;
+        REQUIRE(curvature.Compute(problem, f, masked ? &nu : nullptr, masked ? &mu : nullptr,
+                                  method) == cmc::EvalStatus::kOk);
+        // A 4-link knot has 12 tangent directions, fewer than its Newton-Euler factors read.
+        CHECK(curvature.method() == (method == Method::kAuto ? Method::kAlongBasis : method));
+        Eigen::MatrixXd CB;
+        REQUIRE(curvature.Apply(nu, mu, B, &CB));
+        INFO("scaled " << scaled << " masked " << masked << " method "
+                       << static_cast<int>(curvature.method()));
+        CHECK(reference.norm() > 1e-3);  // the chain's constraints are curved
+        CHECK((CB - reference).norm() <= 1e-5 * (1.0 + reference.norm()));
+        // B^T C B is symmetric (per factor: exactly; along the basis: to the differences).
+        const Eigen::MatrixXd M = B.transpose() * CB;
+        CHECK((M - M.transpose()).norm() <= 1e-5 * (1.0 + M.norm()));
+        // C B for another basis of the same span, without new evaluations.
+        REQUIRE(curvature.Apply(nu, mu, rotated, &CB));
+        CHECK((CB - reference * (B.transpose() * rotated)).norm() <=
+              1e-5 * (1.0 + reference.norm()));
+        // Wrong sizes, and multipliers the masked per-factor differences did not cover, are
+        // refused.
+        CHECK_FALSE(curvature.Apply(nu.head(nu.size() - 1), mu, B, &CB));
+        Eigen::VectorXd all = mu;
+        all.setConstant(1.0);
+        CHECK(curvature.Apply(nu, all, B, &CB) ==
+              !(masked && curvature.method() == Method::kPerFactor));
+      }
+    }
+  }
+  // At a 24-link knot (72 tangent directions) the factors read fewer numbers: per factor.
+  Chain chain;
+  const Eigen::VectorXd x = BuildChain(24, false, &chain, rng);
+  cmc::sparse::ComponentFrame f;
+  REQUIRE(cmc::IsUsable(cmc::sparse::Linearize(chain.problem, 0, x, tol, &f)));
+  cmc::sparse::ConstraintCurvature curvature;
+  REQUIRE(curvature.Compute(chain.problem, f) == cmc::EvalStatus::kOk);
+  CHECK(curvature.method() == cmc::sparse::ConstraintCurvature::Method::kPerFactor);
 }
 
 TEST_CASE("sparse frame: rank-deficient J_h and failing factors give statuses") {
@@ -983,6 +1080,19 @@ TEST_CASE("sparse kernel on a planar-chain knot") {
     const Eigen::MatrixXd Q = qr.householderQ();
     const Eigen::MatrixXd Bd = Q.rightCols(f.tangent_size());
     CHECK((Projector(f.basis) - Projector(Bd)).norm() <= 1e-11);
+    // B = Z R^-1 for the split's Z, one pass or two (the retraction's iterates use one).
+    Eigen::MatrixXd Z;
+    f.reduction.NullSpace(&Z);
+    const Eigen::MatrixXd Qz = PositiveQ(Z);
+    CHECK((f.basis - Qz).norm() <= 1e-11);
+    cmc::sparse::FrameOptions one_pass;
+    one_pass.orthonormalization_passes = 1;
+    cmc::sparse::ComponentFrame f1;
+    REQUIRE(cmc::sparse::LinearizeEqualities(problem, 0, x, tol, &f1, one_pass) ==
+            cmc::FrameStatus::kOk);
+    CHECK((f1.basis - Qz).norm() <= 1e-9);
+    CHECK((f1.basis.transpose() * f1.basis -
+           Eigen::MatrixXd::Identity(f.tangent_size(), f.tangent_size())).norm() <= 1e-9);
     // Tangent steps of growing size (torque limits inactive, angle limits possibly crossed).
     const cmc::sparse::ComponentProjection sparse;
     const cmc::sparse::ComponentProjection metric = MetricProjection();
@@ -1048,13 +1158,14 @@ TEST_CASE("sparse kernel timing at knot size", "[.timing]") {
     t0 = Clock::now();
     for (int i = 0; i < reps; ++i) red.Compute(eval.J_h_x, tol.rank);
     const double t_lu = us(Clock::now() - t0) / reps;
-    Eigen::MatrixXd Z, B, gram;
+    Eigen::MatrixXd B, gram, stacked;
     t0 = Clock::now();
-    for (int i = 0; i < reps; ++i) red.NullSpace(&Z);
+    for (int i = 0; i < reps; ++i) red.NullSpaceBlock();
     const double t_z = us(Clock::now() - t0) / reps;
     t0 = Clock::now();
-    for (int i = 0; i < reps; ++i) cmc::sparse::internal::Orthonormalize(Z, &B, &gram);
-    const double t_orth = us(Clock::now() - t0) / reps;
+    for (int i = 0; i < reps; ++i)
+      cmc::sparse::internal::OrthonormalizeNullSpace(&red, &B, &gram, &stacked);
+    const double t_orth = us(Clock::now() - t0) / reps - t_z;  // (it computes X itself)
     t0 = Clock::now();
     for (int i = 0; i < reps; ++i) cmc::sparse::Linearize(problem, 0, x, tol, &f);
     const double t_frame = us(Clock::now() - t0) / reps;
@@ -1089,7 +1200,7 @@ TEST_CASE("sparse kernel timing at knot size", "[.timing]") {
                   static_cast<int>(eval.J_h_x.nonZeros()), red.l_nonzeros(), scale,
                   total / n_ret, static_cast<double>(its) / n_ret, success, n_ret);
     }
-    std::printf("N=%d m=%d d=%d: evaluate+J %.0f us, LU %.0f us, Z %.0f us, CholQR2 %.0f us, "
+    std::printf("N=%d m=%d d=%d: evaluate+J %.0f us, LU %.0f us, X %.0f us, CholQR2 %.0f us, "
                 "Linearize total %.0f us | dense QR of J^T + thin Q %.0f us\n",
                 N, m, d, t_eval, t_lu, t_z, t_orth, t_frame, t_dense);
   }

@@ -611,6 +611,19 @@ class Problem {
   EvalStatus EvaluateFactor(int id, const Eigen::Ref<const Eigen::VectorXd>& x,
                             Eigen::VectorXd* out, Eigen::MatrixXd* J_out_x = nullptr) const;
 
+  /// A constraint factor at its component's own point y (after Finalize): its num_rows values
+  /// into out and, when J_out_x is not null, its Jacobian into J_out_x (num_rows x num_columns,
+  /// row-major, block k in columns [column_offsets[k], column_offsets[k] + block_sizes[k])).
+  /// For per-factor work inside a component (cmc/sparse/constraint_curvature.hpp).
+  EvalStatus EvaluateFactorLocal(int id, const Eigen::Ref<const Eigen::VectorXd>& y, double* out,
+                                 double* J_out_x = nullptr) const {
+    if (!finalized_ || id < 0 || id >= num_factors() || factors_[At(id)].component < 0 ||
+        y.size() != components_[At(factors_[At(id)].component)].ambient_size)
+      return EvalStatus::kWrongSize;
+    return models_[At(id)]->Evaluate(y.data(), layouts_[At(id)].local_offsets.data(), out,
+                                     J_out_x);
+  }
+
   /// h, g of component c at the flat point x, and (when `jacobians`) J_h_x, J_g_x with respect
   /// to the component's point. Sets and returns eval->status.
   EvalStatus EvaluateComponent(int c, const Eigen::Ref<const Eigen::VectorXd>& x,

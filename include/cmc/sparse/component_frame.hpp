@@ -18,12 +18,15 @@
 // Z = P^T [-J_B^-1 J_N; I], a basis of null(J_h) for a few hundred microseconds at knot size.
 // Z is not orthonormal (Z^T Z = I + W^T W, W = J_B^-1 J_N). B = Z R^-1 with R from a Cholesky
 // QR of Z, done twice (CholeskyQR2: the second pass removes the eps cond(Z)^2 loss of the
-// first, and its Gram certifies the result). Measured at a 24-link planar knot (N = 421,
-// m = 349 or 373, n = 72 or 48; tests/sparse_component_test.cpp "[timing]", 2 loaded cores):
-// LU 0.23-0.35 ms (0.10 ms refactored on the last pivots), Z 0.07-0.11 ms, CholeskyQR2 0.4-0.5 ms (n = 48) and 0.8-1.0 ms (n = 72),
-// the whole Linearize 0.9-2.0 ms; a dense Householder QR of J_h^T with its thin Q costs
-// 7.6-10.7 ms on the same runs (5-7x more). The O(N n^2) Gram products are the largest part;
-// they are blocked by 64 rows (TransposeProduct), 4-5x faster here than one Eigen product.
+// first, and its Gram certifies the result), on the split's structure Z = P^T [X; I]
+// (OrthonormalizeNullSpace; Z itself is never formed). Measured at a 24-link planar knot
+// (N = 421, m = 349 or 373, n = 72 or 48; tests/sparse_component_test.cpp "[timing]"): LU
+// 0.10 ms refactored on the last pivots, X 0.05-0.06 ms, CholeskyQR2 0.29 ms (n = 48) and
+// 0.62 ms (n = 72; full products on a formed Z took 1.25-1.33x as long side by side), the
+// whole Linearize 0.53-0.85 ms; a dense Householder QR of J_h^T with its thin Q costs 6.4-7.0
+// ms (8-12x more). The
+// O(N n^2) Gram products are blocked by 64 rows (TransposeProduct, LowerGram), 4-5x faster
+// here than one Eigen product, whose blocking is poor for a long inner dimension at n >= 48.
 // With B orthonormal, every consumer keeps the dense path's contract unchanged:
 // Keeping Z and its metric I + W^T W instead would save the triangular solves (about a third
 // of the orthonormalization) but push a metric into each of those places and into every
@@ -79,7 +82,6 @@ struct ComponentFrame {
   ComponentEvaluation eval;             // h, g, J_h_x, J_g_x (CSR, pattern fixed at Finalize)
   VariableReduction reduction;          // J_h = [J_B J_N] (LU of J_h^T): basic / non-basic
   Eigen::MatrixXd basis;                // B, N x n, orthonormal, J_h B = 0
-  Eigen::MatrixXd null_space;           // Z = P^T [-J_B^-1 J_N; I], same span (B = Z R^-1)
   Eigen::MatrixXd tangent_rows;         // T = J_g B: every inequality in tangent coordinates
   Eigen::VectorXd gradient_norms;       // |grad g_i|
   std::vector<int> active;              // g_i <= active |T_i|, not degenerate, increasing
@@ -92,7 +94,7 @@ struct ComponentFrame {
   // the problem's units, inv_scale = 1 / s, and every Jacobian above is with respect to y. The
   // basis, the cone and the metric of the projection are then those of the scaled variables.
   Eigen::VectorXd inv_scale;
-  Eigen::MatrixXd gram_;                // scratch of the orthonormalization
+  Eigen::MatrixXd gram_, stacked_;      // scratch of the orthonormalization
   // Scratch: B row-major, for the sparse (row-major) times B products (see ReduceEqualities).
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> basis_rows_, product_;
   Eigen::VectorXd unscaled_;            // scratch: p = inv_scale (.) y
@@ -117,18 +119,45 @@ inline void TransposeProduct(const Eigen::MatrixXd& A, const Eigen::MatrixXd& C,
   }
 }
 
-// B = Z R^-1 by CholeskyQR2; false when a Gram matrix has no Cholesky factor (Z numerically
-// rank-deficient, which Z = [W; I] only is when W overflows) or B^T B is not I to 1e-12.
-inline bool Orthonormalize(const Eigen::MatrixXd& Z, Eigen::MatrixXd* B, Eigen::MatrixXd* gram,
-                           int passes = 2) {
-  const Eigen::Index d = Z.cols();
-  *B = Z;
+// The lower triangle of A^T A for tall A (N x d), by blocks of 64 rows as TransposeProduct:
+// half the flops of the full product (the upper triangle is left as it was).
+template <typename Mat>
+inline void LowerGram(const Mat& A, Eigen::MatrixXd* G) {
+  G->setZero(A.cols(), A.cols());
+  for (Eigen::Index r = 0; r < A.rows(); r += 64) {
+    const Eigen::Index k = std::min<Eigen::Index>(64, A.rows() - r);
+    G->selfadjointView<Eigen::Lower>().rankUpdate(A.middleRows(r, k).transpose());
+  }
+}
+
+// B = Z R^-1, Z = P^T [X; I] the split's null-space basis (VariableReduction::NullSpace), by
+// CholeskyQR2 on the split's structure. The first Gram is I + X^T X over the m basic rows only;
+// both Grams are symmetric products (lower triangle). The passes run on S = [X; I] with the
+// rows in that order (a row permutation changes neither Gram), and B takes S's rows in the
+// variables' order at the end. In exact arithmetic this is CholeskyQR2 of Z itself. Against
+// the full products on Z (B^T B and B L^-T over all N rows, twice) it does (m + N) d^2 instead
+// of 3 N d^2 multiply-adds. False when a Gram matrix has no Cholesky factor or B^T B is not I
+// to 1e-12 (see below). `passes` = 1: one pass (B^T B = I to eps cond(Z)^2).
+inline bool OrthonormalizeNullSpace(VariableReduction* red, Eigen::MatrixXd* B,
+                                    Eigen::MatrixXd* gram, Eigen::MatrixXd* S, int passes = 2) {
+  const int m = red->rows();
+  const int d = red->tangent_size();
+  const int N = m + d;
+  B->resize(N, d);
   if (d == 0) return true;
+  const VariableReduction::RowMatrix& X = red->NullSpaceBlock();
+  S->resize(N, d);
+  S->topRows(m) = X;
+  S->bottomRows(d).setIdentity();
   for (int pass = 0; pass < passes; ++pass) {
-    TransposeProduct(*B, *B, gram);  // B^T B
-    // The second Gram is I + E with |E| ~ eps cond(Z)^2: the first pass's loss. The second
-    // pass leaves O(|E|^2 + eps), so |E| <= 1e-4 certifies B^T B = I without a third product.
-    if (pass == 1) {
+    if (pass == 0) {
+      LowerGram(S->topRows(m), gram);
+      gram->diagonal().array() += 1.0;  // + I: the Gram of the identity rows
+    } else {
+      LowerGram(*S, gram);
+      // The second Gram is I + E with |E| ~ eps cond(Z)^2: the first pass's loss. The second
+      // pass leaves O(|E|^2 + eps), so |E| <= 1e-4 certifies B^T B = I without a third
+      // product.
       double e = 0.0;
       for (Eigen::Index j = 0; j < d; ++j)
         for (Eigen::Index i = j; i < d; ++i)
@@ -137,9 +166,14 @@ inline bool Orthonormalize(const Eigen::MatrixXd& Z, Eigen::MatrixXd* B, Eigen::
     }
     Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(*gram);  // in place
     if (llt.info() != Eigen::Success) return false;
-    llt.matrixU().solveInPlace<Eigen::OnTheRight>(*B);  // B <- B L^-T
+    llt.matrixU().solveInPlace<Eigen::OnTheRight>(*S);  // S <- S L^-T
   }
-  return B->allFinite();
+  if (!S->allFinite()) return false;
+  const std::vector<int>& basic = red->basic();
+  const std::vector<int>& nonbasic = red->nonbasic();
+  for (int k = 0; k < m; ++k) B->row(basic[static_cast<std::size_t>(k)]) = S->row(k);
+  for (int t = 0; t < d; ++t) B->row(nonbasic[static_cast<std::size_t>(t)]) = S->row(m + t);
+  return true;
 }
 
 // Largest row norm of a sparse row-major matrix (for the |J B| sanity test).
@@ -185,12 +219,10 @@ inline FrameStatus ReduceEqualities(const Tolerances& tol, ComponentFrame* f,
   if (rs == ReductionStatus::kNonFinite) return f->status = FrameStatus::kEvaluationFailed;
   if (rs != ReductionStatus::kOk) return f->status = FrameStatus::kEqualityRankDeficient;
   if (nh == 0) {
-    f->null_space.setIdentity(N, N);
     f->basis.setIdentity(N, N);
-  } else {
-    f->reduction.NullSpace(&f->null_space);
-    if (!Orthonormalize(f->null_space, &f->basis, &f->gram_, options.orthonormalization_passes))
-      return f->status = FrameStatus::kEqualityRankDeficient;
+  } else if (!OrthonormalizeNullSpace(&f->reduction, &f->basis, &f->gram_, &f->stacked_,
+                                      options.orthonormalization_passes)) {
+    return f->status = FrameStatus::kEqualityRankDeficient;
   }
   // The products J B with a row-major copy of B: each stored entry of J then adds a contiguous
   // row of B (with B column-major it is a strided one). The same sums in the same order: the

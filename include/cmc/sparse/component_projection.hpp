@@ -27,11 +27,11 @@
 // step v, so small retractions converge in 3-5 iterations, but at a 24-link knot a moderate
 // step took 25-40. Once the ratio of consecutive steps exceeds kSlowGaussNewton (0.05), the
 // QP's Hessian becomes W = I - B^T C B, C = sum nu_i hess h_i + sum lambda_j hess g_j, the
-// projection's Lagrangian Hessian restricted to the tangent space, as in NewtonProjection. C B is
-// taken from the component's Jacobians differenced along the n columns of B (n evaluations,
-// stored as values over the fixed pattern, so C B is rebuilt for new multipliers without new
-// evaluations) and refreshed when w has moved by more than 1e-2 (1 + |w|) (the dense rule).
-// The dense policy differences along all N coordinates; n = N - m is 6-9x fewer at knot size.
+// projection's Lagrangian Hessian restricted to the tangent space, as in NewtonProjection. C
+// comes from each constraint factor's Jacobian differenced along the factor's own coordinates
+// (cmc/sparse/constraint_curvature.hpp: kept per factor, so C B is rebuilt for new
+// multipliers and each iterate's basis without new evaluations) and is refreshed when w has
+// moved by more than 1e-2 (1 + |w|) (the dense rule).
 // The QP then runs in s = L^T u (L L^T = W), where it is again a least-distance program. The
 // normal part's curvature (B^T C d_p) is left out: d_p is O(|h|), so this costs nothing in rate.
 // Measured (docs/sparse.md): 7-9 iterations instead of 25-42 for moderate steps.
@@ -89,6 +89,7 @@
 #include "cmc/qp_status.hpp"
 #include "cmc/retraction.hpp"
 #include "cmc/sparse/component_frame.hpp"
+#include "cmc/sparse/constraint_curvature.hpp"
 #include "cmc/tolerances.hpp"
 #include "cmc/types.hpp"
 
@@ -157,14 +158,11 @@ class ComponentProjection {
     // The step QP's coordinates: tangent (Gauss-Newton) or s = L^T u with L L^T = W (curved).
     const Eigen::MatrixXd* qp_rows = nullptr;
     const Eigen::VectorXd* qp_w0 = nullptr;
-    Eigen::MatrixXd rows_s, W, CB, curv_basis;
+    Eigen::MatrixXd rows_s, W, CB;  // CB = C B for the iterate's basis B
     Eigen::VectorXd w0_s;
     Eigen::LLT<Eigen::MatrixXd> llt;
     Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen;
-    // Differenced Jacobians along the columns of curv_basis (values over the fixed pattern).
-    std::vector<double> dj_h, dj_g;
-    Eigen::VectorXd curv_at;
-    bool curv_valid = false;
+    ConstraintCurvature curvature;  // per-factor differences at curvature.at()
     ComponentEvaluation probe;
     Eigen::VectorXd unscaled;  // scratch of Evaluate
     Eigen::SparseMatrix<double, Eigen::RowMajor> J_V;
@@ -367,74 +365,20 @@ class ComponentProjection {
   static constexpr double kCurvatureRefresh = 1e-2;
   static constexpr double kMinModifiedEigenvalue = 1e-2;
 
-  // Differenced Jacobians of every row along the columns of F's B, at F's point (values over
-  // the fixed pattern): what C B needs for any multipliers.
-  static void ComputeCurvature(const Problem& problem, int c, const ComponentFrame& F,
-                               Workspace* ws) {
-    const Eigen::MatrixXd& B = F.basis;
-    const int nt = static_cast<int>(B.cols());
-    const std::size_t nnz_h = static_cast<std::size_t>(F.eval.J_h_x.nonZeros());
-    const std::size_t nnz_g = static_cast<std::size_t>(F.eval.J_g_x.nonZeros());
-    ws->dj_h.resize(nnz_h * static_cast<std::size_t>(nt));
-    ws->dj_g.resize(nnz_g * static_cast<std::size_t>(nt));
-    ws->curv_valid = false;
-    const double eps = 1.5e-8 * std::max(1.0, F.y.cwiseAbs().maxCoeff());
-    for (int k = 0; k < nt; ++k) {
-      ws->trial = F.y + eps * B.col(k);
-      if (Evaluate(problem, c, ws->trial, &ws->probe, true, ws) != EvalStatus::kOk ||
-          static_cast<std::size_t>(ws->probe.J_h_x.nonZeros()) != nnz_h ||
-          static_cast<std::size_t>(ws->probe.J_g_x.nonZeros()) != nnz_g)
-        return;
-      const double* a = ws->probe.J_h_x.valuePtr();
-      const double* b = F.eval.J_h_x.valuePtr();
-      double* out = ws->dj_h.data() + nnz_h * static_cast<std::size_t>(k);
-      for (std::size_t p = 0; p < nnz_h; ++p) out[p] = (a[p] - b[p]) / eps;
-      a = ws->probe.J_g_x.valuePtr();
-      b = F.eval.J_g_x.valuePtr();
-      out = ws->dj_g.data() + nnz_g * static_cast<std::size_t>(k);
-      for (std::size_t p = 0; p < nnz_g; ++p) out[p] = (a[p] - b[p]) / eps;
-    }
-    ws->curv_basis = B;
-    ws->curv_at = F.y;
-    ws->curv_valid = true;
+  // The constraints' second derivatives at F's point (per factor: what C B needs for any
+  // multipliers and any basis).
+  static void ComputeCurvature(const Problem& problem, const ComponentFrame& F, Workspace* ws) {
+    ws->curvature.Compute(problem, F);
   }
 
-  // CB = C B_old for the last multipliers (C = sum nu_i hess h_i + sum lambda_j hess g_j),
-  // W = I - sym(B^T CB B_old^T B), eigenvalue-modified where indefinite, and its Cholesky
-  // factor; false when even that fails (then Gauss-Newton for this iteration).
+  // CB = C B for the last multipliers (C = sum nu_i hess h_i + sum lambda_j hess g_j, taken at
+  // curvature.at()), W = I - sym(B^T C B), eigenvalue-modified where indefinite, and its
+  // Cholesky factor; false when even that fails (then Gauss-Newton for this iteration).
   static bool ReducedHessian(const ComponentFrame& F, Workspace* ws) {
     const int nt = static_cast<int>(F.basis.cols());
-    const int k_old = static_cast<int>(ws->curv_basis.cols());
-    const int N = static_cast<int>(F.y.size());
-    if (ws->nu_prev.size() != F.eval.h.size() || ws->lambda_prev.size() != F.eval.g.size())
-      return false;
-    ws->CB.setZero(N, k_old);
-    const auto add = [&](const Eigen::SparseMatrix<double, Eigen::RowMajor>& J,
-                         const std::vector<double>& dj, const Eigen::VectorXd& mu) {
-      const std::size_t nnz = static_cast<std::size_t>(J.nonZeros());
-      const int* outer = J.outerIndexPtr();
-      const int* inner = J.innerIndexPtr();
-      for (int k = 0; k < k_old; ++k) {
-        const double* v = dj.data() + nnz * static_cast<std::size_t>(k);
-        double* col = ws->CB.col(k).data();
-        for (Eigen::Index i = 0; i < J.rows(); ++i) {
-          const double m = mu[i];
-          if (m == 0.0) continue;
-          for (int p = outer[i]; p < outer[i + 1]; ++p) col[inner[p]] += m * v[p];
-        }
-      }
-    };
-    add(F.eval.J_h_x, ws->dj_h, ws->nu_prev);
-    add(F.eval.J_g_x, ws->dj_g, ws->lambda_prev);
-    Eigen::MatrixXd BtCB, rotation;
-    internal::TransposeProduct(F.basis, ws->CB, &BtCB);
+    if (!ws->curvature.Apply(ws->nu_prev, ws->lambda_prev, F.basis, &ws->CB)) return false;
     Eigen::MatrixXd M;
-    if (F.y == ws->curv_at && F.basis == ws->curv_basis) {
-      M = BtCB;  // the curvature was taken here, along this B
-    } else {
-      internal::TransposeProduct(ws->curv_basis, F.basis, &rotation);
-      M = BtCB * rotation;
-    }
+    internal::TransposeProduct(F.basis, ws->CB, &M);
     ws->W = -0.5 * (M + M.transpose());
     ws->W.diagonal().array() += 1.0;
     if (!ws->W.allFinite() || nt == 0) return false;
@@ -504,7 +448,7 @@ class ComponentProjection {
     int slow = 0;
     bool have_multipliers = false, use_curvature = false;
     double previous_dnorm = std::numeric_limits<double>::infinity();
-    ws->curv_valid = false;
+    ws->curvature.Invalidate();
 
     const auto accept_frame = [&](int slot) {
       F = &ws->frames[slot];
@@ -593,10 +537,10 @@ class ComponentProjection {
       ws->qp_w0 = &ws->w0;
       bool curved = false;
       if (use_curvature && have_multipliers && nt > 0) {
-        if (!ws->curv_valid ||
-            (F->y - ws->curv_at).norm() > kCurvatureRefresh * (1.0 + F->y.norm()))
-          ComputeCurvature(problem, c, *F, ws);
-        if (ws->curv_valid && ReducedHessian(*F, ws)) {
+        if (!ws->curvature.valid() ||
+            (F->y - ws->curvature.at()).norm() > kCurvatureRefresh * (1.0 + F->y.norm()))
+          ComputeCurvature(problem, *F, ws);
+        if (ws->curvature.valid() && ReducedHessian(*F, ws)) {
           curved = true;
           ws->rows_s = F->tangent_rows;
           if (ng > 0) ws->llt.matrixU().solveInPlace<Eigen::OnTheRight>(ws->rows_s);
@@ -674,9 +618,9 @@ class ComponentProjection {
         for (int i = 0; i < ng; ++i) mult = std::max(mult, std::abs(ws->lambda[i]));
         if (nh > 0) {
           ws->q = ws->d - ws->r;
-          // H d = d - C d, with C d ~ C B_old (B_old^T B u) (the normal part's curvature is
-          // second order and left out, as in the QP).
-          if (curved) ws->q.noalias() -= ws->CB * (ws->curv_basis.transpose() * (B * ws->u));
+          // H d = d - C d, with C d ~ C B u (the normal part's curvature is second order and
+          // left out, as in the QP).
+          if (curved) ws->q.noalias() -= ws->CB * ws->u;
           if (ng > 0) ws->q.noalias() -= F->eval.J_g_x.transpose() * ws->lambda;
           ws->q.noalias() -= B * (B.transpose() * ws->q);
           F->reduction.SolveTransposeBasic(ws->q, &ws->nu);

@@ -25,8 +25,9 @@
 //    free variables move by their step.
 // With TrustRegionOptions::constraint_curvature (the default) the model also has the
 // constraints' curvature, -B_c^T (sum nu_i hess h_i + sum mu_j hess g_j) B_c, in each
-// component's diagonal block (differenced Jacobians along B_c: n_c component evaluations per
-// component and iteration), as the dense LM has: without it convergence is linear wherever the
+// component's diagonal block (each constraint factor's Jacobian differenced along its own
+// coordinates, cmc/sparse/constraint_curvature.hpp; factors whose multipliers are zero are
+// skipped), as the dense LM has: without it convergence is linear wherever the
 // residual is not zero at the solution on curved constraints.
 // Each step uses either that model or the Gauss-Newton one alone, whichever predicted the last
 // trial's decrease better; where the damped model is indefinite, the step is the one of the
@@ -67,6 +68,7 @@
 #include "cmc/problem.hpp"
 #include "cmc/sparse/component_frame.hpp"
 #include "cmc/sparse/component_projection.hpp"
+#include "cmc/sparse/constraint_curvature.hpp"
 #include "cmc/sparse/parallel.hpp"
 #include "cmc/sparse/step_qp.hpp"
 
@@ -688,9 +690,10 @@ class SparseSubproblem {
 
   // A_cc -= sym(B^T C B) with C = sum nu_i hess h_i + sum mu_j hess g_j of component c: the
   // constraints' curvature in the Gauss-Newton model (as cmc::LevenbergMarquardt's), nu by
-  // least squares on grad f, mu the cone multipliers. C B is differenced from the component's
-  // Jacobians along the columns of B (n_c component evaluations). Where a probe cannot be
-  // evaluated the block keeps the Gauss-Newton model.
+  // least squares on grad f, mu the cone multipliers. C comes from each constraint factor's
+  // Jacobian differenced along its own coordinates (cmc/sparse/constraint_curvature.hpp),
+  // skipping the factors whose multipliers are all zero. Where a factor cannot be evaluated
+  // the block keeps the Gauss-Newton model.
   void SubtractCurvature(int c) {
     const ComponentFrame& F = frames_[At(c)];
     const int nt = size_[At(c)];
@@ -698,17 +701,8 @@ class SparseSubproblem {
     Curvature& w = curvature_[At(c)];
     ComponentMultipliers(c, &w.grad, &w.nu, &mu);
     if (nt == 0 || F.eval.h.size() + F.eval.g.size() == 0) return;
-    const Eigen::VectorXd base = F.eval.J_h_x.transpose() * w.nu + F.eval.J_g_x.transpose() * mu;
-    const double eps = 1.5e-8 * std::max(1.0, F.y.cwiseAbs().maxCoeff());
-    w.CB.resize(F.y.size(), nt);
-    for (int k = 0; k < nt; ++k) {
-      w.trial = F.y + eps * F.basis.col(k);
-      if (EvaluateScaled(problem_, c, w.trial, F.inv_scale, &w.unscaled, &w.probe, true) !=
-          EvalStatus::kOk)
-        return;
-      w.CB.col(k) =
-          (w.probe.J_h_x.transpose() * w.nu + w.probe.J_g_x.transpose() * mu - base) / eps;
-    }
+    if (w.C.Compute(problem_, F, &w.nu, &mu) != EvalStatus::kOk) return;
+    if (!w.C.Apply(w.nu, mu, F.basis, &w.CB)) return;
     TransposeProduct(F.basis, w.CB, &w.M);
     if (!w.M.allFinite()) return;
     w.K = -0.5 * (w.M + w.M.transpose());  // the curvature block of the model
@@ -717,12 +711,12 @@ class SparseSubproblem {
   }
 
   struct Curvature {  // scratch of SubtractCurvature, one per component
-    Eigen::VectorXd grad, nu, trial, unscaled;
+    Eigen::VectorXd grad, nu;
+    ConstraintCurvature C;
     Eigen::MatrixXd CB, M, K, negative_part;
     Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig;
     bool has_curvature = false;  // K holds this linearization's curvature block
     bool has_negative = false;   // negative_part holds -min(K, 0) != 0 (BuildFallback)
-    ComponentEvaluation probe;
   };
 
   struct CostLayout {

@@ -384,9 +384,12 @@ class VariableReduction {
   }
 
  public:
-  /// Z = P^T [-J_B^-1 J_N; I]: n x (n - m), J Z = 0, Z(nonbasic[t], t) = 1 and the other
-  /// non-basic rows zero. Needs ok(). (Not const: it uses the object's row-major scratch.)
-  void NullSpace(Eigen::MatrixXd* Z) {
+  using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+  /// X = -J_B^-1 J_N, m x (n - m): row k belongs to the basic variable basic()[k], column t to
+  /// the non-basic variable nonbasic()[t]. The null space's basis is Z = P^T [X; I]
+  /// (NullSpace). Needs ok(). The reference stays valid until the next call.
+  const RowMatrix& NullSpaceBlock() {
     const int d = n_ - m_;
     X_.setZero(m_, d);
     // Right-hand side -L2^T (row t of L2 is non-basic variable t), then back-substitution with
@@ -404,6 +407,14 @@ class VariableReduction {
         if (s >= 0 && l_val_[At(p)] != 0.0) X_.row(k) -= l_val_[At(p)] * X_.row(s);
       }
     }
+    return X_;
+  }
+
+  /// Z = P^T [-J_B^-1 J_N; I]: n x (n - m), J Z = 0, Z(nonbasic[t], t) = 1 and the other
+  /// non-basic rows zero. Needs ok(). (Not const: it uses the object's row-major scratch.)
+  void NullSpace(Eigen::MatrixXd* Z) {
+    const int d = n_ - m_;
+    NullSpaceBlock();
     Z->setZero(n_, d);
     for (int k = 0; k < m_; ++k) Z->row(pivot_row_[At(k)]) = X_.row(k);
     for (int t = 0; t < d; ++t) (*Z)(nonbasic_[At(t)], t) = 1.0;
@@ -557,7 +568,7 @@ class VariableReduction {
   bool replay_ready_ = false;
   double replay_threshold_ = 0.0;
   long refactorizations_ = 0, factorizations_ = 0;
-  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> X_;
+  RowMatrix X_;
 };
 
 }  // namespace cmc::sparse
