@@ -787,6 +787,15 @@ TEST_CASE("sparse curvature: C B from per-factor differences against the compone
   cmc::sparse::ConstraintCurvature curvature;
   REQUIRE(curvature.Compute(chain.problem, f) == cmc::EvalStatus::kOk);
   CHECK(curvature.method() == cmc::sparse::ConstraintCurvature::Method::kPerFactor);
+  // A frame whose scaling has the wrong size is refused, by either way.
+  cmc::sparse::ComponentFrame bad = f;
+  bad.inv_scale = Eigen::VectorXd::Ones(3);
+  for (const auto method : {cmc::sparse::ConstraintCurvature::Method::kPerFactor,
+                            cmc::sparse::ConstraintCurvature::Method::kAlongBasis}) {
+    CHECK(curvature.Compute(chain.problem, bad, nullptr, nullptr, method) ==
+          cmc::EvalStatus::kWrongSize);
+    CHECK_FALSE(curvature.valid());
+  }
 }
 
 TEST_CASE("sparse frame: rank-deficient J_h and failing factors give statuses") {

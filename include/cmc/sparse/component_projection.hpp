@@ -28,10 +28,11 @@
 // step took 25-40. Once the ratio of consecutive steps exceeds kSlowGaussNewton (0.05), the
 // QP's Hessian becomes W = I - B^T C B, C = sum nu_i hess h_i + sum lambda_j hess g_j, the
 // projection's Lagrangian Hessian restricted to the tangent space, as in NewtonProjection. C
-// comes from each constraint factor's Jacobian differenced along the factor's own coordinates
-// (cmc/sparse/constraint_curvature.hpp: kept per factor, so C B is rebuilt for new
-// multipliers and each iterate's basis without new evaluations) and is refreshed when w has
-// moved by more than 1e-2 (1 + |w|) (the dense rule).
+// comes from cmc/sparse/constraint_curvature.hpp: each constraint factor's Jacobian differenced
+// along the factor's own coordinates (C itself, so C B for each iterate's basis), or the
+// component's along the columns of B (C B_0, and (C B_0)(B_0^T B) for a later basis),
+// whichever needs fewer evaluations. Either is rebuilt for new multipliers without new
+// evaluations, and refreshed when w has moved by more than 1e-2 (1 + |w|) (the dense rule).
 // The QP then runs in s = L^T u (L L^T = W), where it is again a least-distance program. The
 // normal part's curvature (B^T C d_p) is left out: d_p is O(|h|), so this costs nothing in rate.
 // Measured (docs/sparse.md): 7-9 iterations instead of 25-42 for moderate steps.

@@ -55,7 +55,9 @@ class ConstraintCurvature {
                      Method method = Method::kAuto) {
     valid_ = false;
     const Component& comp = problem.component(F.component);
-    if (F.y.size() != comp.ambient_size) return EvalStatus::kWrongSize;
+    if (F.y.size() != comp.ambient_size ||
+        (F.inv_scale.size() != 0 && F.inv_scale.size() != F.y.size()))
+      return EvalStatus::kWrongSize;
     // Derivative evaluations of each way (AD work: rows x columns per factor evaluation).
     double per_factor = 0.0, along_basis = 0.0;
     for (const bool inequality : {false, true}) {
