@@ -22,11 +22,11 @@
 // (OrthonormalizeNullSpace; Z itself is never formed). Measured at a 24-link planar knot
 // (N = 421, m = 349 or 373, n = 72 or 48; tests/sparse_component_test.cpp "[timing]"): LU
 // 0.10 ms refactored on the last pivots, X 0.05-0.06 ms, CholeskyQR2 0.29 ms (n = 48) and
-// 0.62 ms (n = 72; full products on a formed Z took 1.25-1.33x as long side by side), the
-// whole Linearize 0.53-0.85 ms; a dense Householder QR of J_h^T with its thin Q costs 6.4-7.0
-// ms (8-12x more). The
-// O(N n^2) Gram products are blocked by 64 rows (TransposeProduct, LowerGram), 4-5x faster
-// here than one Eigen product, whose blocking is poor for a long inner dimension at n >= 48.
+// 0.62 ms (n = 72; full products on a formed Z, the same test at commit b70762d, took
+// 1.25-1.33x as long side by side), the whole Linearize 0.53-0.85 ms; a dense Householder QR
+// of J_h^T with its thin Q costs 6.4-7.0 ms (8-12x more). The O(N n^2) Gram products are
+// blocked by 64 rows (TransposeProduct, LowerGram), 4-5x faster here than one Eigen product,
+// whose blocking is poor for a long inner dimension at n >= 48.
 // With B orthonormal, every consumer keeps the dense path's contract unchanged:
 // Keeping Z and its metric I + W^T W instead would save the triangular solves (about a third
 // of the orthonormalization) but push a metric into each of those places and into every

@@ -163,7 +163,7 @@ class ComponentProjection {
     Eigen::VectorXd w0_s;
     Eigen::LLT<Eigen::MatrixXd> llt;
     Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen;
-    ConstraintCurvature curvature;  // per-factor differences at curvature.at()
+    ConstraintCurvature curvature;  // C's differences, taken at curvature.at()
     ComponentEvaluation probe;
     Eigen::VectorXd unscaled;  // scratch of Evaluate
     Eigen::SparseMatrix<double, Eigen::RowMajor> J_V;
@@ -366,12 +366,6 @@ class ComponentProjection {
   static constexpr double kCurvatureRefresh = 1e-2;
   static constexpr double kMinModifiedEigenvalue = 1e-2;
 
-  // The constraints' second derivatives at F's point (per factor: what C B needs for any
-  // multipliers and any basis).
-  static void ComputeCurvature(const Problem& problem, const ComponentFrame& F, Workspace* ws) {
-    ws->curvature.Compute(problem, F);
-  }
-
   // CB = C B for the last multipliers (C = sum nu_i hess h_i + sum lambda_j hess g_j, taken at
   // curvature.at()), W = I - sym(B^T C B), eigenvalue-modified where indefinite, and its
   // Cholesky factor; false when even that fails (then Gauss-Newton for this iteration).
@@ -540,7 +534,7 @@ class ComponentProjection {
       if (use_curvature && have_multipliers && nt > 0) {
         if (!ws->curvature.valid() ||
             (F->y - ws->curvature.at()).norm() > kCurvatureRefresh * (1.0 + F->y.norm()))
-          ComputeCurvature(problem, *F, ws);
+          ws->curvature.Compute(problem, *F);  // all factors: the multipliers change
         if (ws->curvature.valid() && ReducedHessian(*F, ws)) {
           curved = true;
           ws->rows_s = F->tangent_rows;

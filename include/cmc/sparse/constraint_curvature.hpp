@@ -15,8 +15,8 @@
 //  - per factor: each constraint factor's Jacobian along the factor's own w_f coordinates
 //    (w_f + 1 evaluations of factor f alone). This gives C itself, for any multipliers and any
 //    basis, and skips the factors whose multipliers are all zero when Compute is given them.
-//    On a planar-chain knot (n = 48-72, factors reading 7-13 numbers) it needs about 5x fewer
-//    evaluations than the other way.
+//    On a planar-chain knot (n = 48-72, factors reading 7-13 numbers) it needs about 5x less
+//    derivative work than the other way (by the count below).
 //  - along the basis: the whole component's Jacobian along the n columns of the frame's B (n
 //    evaluations of every factor), stored as values over the Jacobians' fixed pattern. This
 //    gives C B_0 for B_0 = the frame's basis, for any multipliers; for another basis B, Apply
@@ -54,6 +54,8 @@ class ConstraintCurvature {
                      const Eigen::VectorXd* nu = nullptr, const Eigen::VectorXd* mu = nullptr,
                      Method method = Method::kAuto) {
     valid_ = false;
+    if (F.component < 0 || F.component >= problem.num_components())
+      return EvalStatus::kWrongSize;
     const Component& comp = problem.component(F.component);
     if (F.y.size() != comp.ambient_size ||
         (F.inv_scale.size() != 0 && F.inv_scale.size() != F.y.size()))
