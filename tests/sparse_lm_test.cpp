@@ -389,3 +389,116 @@ TEST_CASE("sparse LM: bad input and empty sets get statuses", "[sparse][lm][hard
     CHECK(s.message.find("Finalize") != std::string::npos);
   }
 }
+
+namespace {
+
+// max(1 / t, 1): not differentiable at t = 1, as the quadruped's jerk costs scale by
+// max(0.02 / dt, 1).
+template <class T>
+T KinkScale(const T& t) {
+  return t < 1.0 ? T(1.0 / t) : T(1.0);
+}
+// r = 3 (p_x + 2) max(1 / t, 1).
+struct KinkedPull {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<2, 1>;
+  template <class T>
+  bool operator()(const Vector<2, T>& p, const Vector<1, T>& t, Vector<1, T>& r) const {
+    r[0] = 3.0 * (p[0] + 2.0) * KinkScale(t[0]);
+    return true;
+  }
+};
+struct AtLeast {
+  double lower = 0.0;
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<1>;
+  template <class T>
+  bool operator()(const Vector<1, T>& t, Vector<1, T>& g) const {
+    g[0] = t[0] - lower;
+    return true;
+  }
+};
+struct PullScalar {
+  double target = 0.0;
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<1>;
+  template <class T>
+  bool operator()(const Vector<1, T>& t, Vector<1, T>& r) const {
+    r[0] = t[0] - target;
+    return true;
+  }
+};
+
+}  // namespace
+
+TEST_CASE("sparse LM: a kink of the cost damps its own block only", "[sparse][lm][hard]") {
+  // f = sum_i [0.5 (3 (p_ix + 2) s(t))^2 + 0.5 |p_i - q_i|^2 / 9] + 0.5 ((t - 0.5) / 0.1)^2
+  // with |p_i| = 1, t >= 0.1, s(t) = max(1 / t, 1). Along t, f rises right of t = 1 (slope 50)
+  // and falls left of it (slope 50 - sum_i a_i^2 < 0, a_i = 3 (p_ix + 2) >= 3, 8 points), so
+  // every minimizer has t = 1, at the kink, with each p_i stationary on its circle for s = 1.
+  constexpr int kN = 8;
+  const double kPi = std::acos(-1.0);
+  cmc::Problem problem;
+  std::vector<cmc::Variable<2>> p;
+  std::vector<Vector<2>> q;
+  const auto t = problem.AddVariable<1>(Vector<1>(2.0));
+  REQUIRE(problem.AddInequality(AtLeast{0.1}, t).ok());
+  REQUIRE(problem.AddCost(PullScalar{0.5}, 0.1, t).ok());
+  for (int i = 0; i < kN; ++i) {
+    const double a = 2.0 * kPi * i / kN;
+    q.emplace_back(2.0 * std::cos(a), 2.0 * std::sin(a));
+    p.push_back(problem.AddVariable<2>(Vector<2>(std::cos(a + 2.0), std::sin(a + 2.0))));
+    REQUIRE(problem.AddEquality(OnCircle{}, p.back()).ok());
+    REQUIRE(problem.AddCost(KinkedPull{}, 1.0, p.back(), t).ok());
+    REQUIRE(problem.AddCost(Pull{q.back()}, 3.0, p.back()).ok());
+  }
+  REQUIRE(problem.Finalize());
+  REQUIRE(problem.num_components() == kN + 1);
+  // The largest tangential gradient of f over the circles at x, with s(t) at x.
+  auto circle_gradient = [&](const Eigen::VectorXd& x) {
+    const double s = KinkScale(x[problem.variable_offset(t.id())]);
+    double worst = 0.0;
+    for (int i = 0; i < kN; ++i) {
+      const Vector<2> pi = x.segment<2>(problem.variable_offset(p[static_cast<std::size_t>(i)].id()));
+      const Vector<2> grad = 9.0 * s * s * (pi[0] + 2.0) * Vector<2>(1.0, 0.0) +
+                             (pi - q[static_cast<std::size_t>(i)]) / 9.0;
+      worst = std::max(worst, std::abs(Vector<2>(-pi[1], pi[0]).dot(grad)));
+    }
+    return worst;
+  };
+  auto solve = [&](bool kink_damping, Eigen::VectorXd* x) {
+    cmc::sparse::LevenbergMarquardt lm;
+    lm.kink_damping = kink_damping;
+    lm.options.max_iterations = 500;
+    *x = problem.initial_point();
+    double worst = 0.0;
+    const cmc::Summary s = lm.Solve(problem, x, [&](const cmc::IterationSummary&,
+                                                    const Eigen::VectorXd& xi) {
+      worst = std::max(worst, problem.MaxViolation(xi));
+    });
+    CHECK(worst <= lm.options.tolerances.feasibility);
+    return s;
+  };
+
+  Eigen::VectorXd x;
+  const cmc::Summary s = solve(true, &x);
+  INFO(s.FullReport());
+  CHECK(s.IsSolutionUsable());
+  // No stationarity test can pass at the kink (f's slope along t is 50 on one side and below
+  // 0 on the other), and none is claimed.
+  CHECK_FALSE(s.converged());
+  CHECK(std::abs(x[problem.variable_offset(t.id())] - 1.0) < 1e-8);
+  // Stationary on the circles down to what f can measure: a step along a gradient g of the
+  // circles lowers f by about |g|^2 / (2 * 9) (their curvature), which is below f's round-off
+  // (8 eps f, f ~ 51) once |g| < 2e-6.
+  CHECK(circle_gradient(x) < 1e-5);
+
+  // The premise: with the whole model's damping raised instead, the solve stops at the kink
+  // with the circles' blocks far from stationary.
+  Eigen::VectorXd x_off;
+  const cmc::Summary off = solve(false, &x_off);
+  INFO(off.FullReport());
+  CHECK(std::abs(x_off[problem.variable_offset(t.id())] - 1.0) < 1e-6);
+  CHECK(circle_gradient(x_off) > 1e-3);
+  CHECK(s.final_cost < off.final_cost);
+}

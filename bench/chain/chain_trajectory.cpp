@@ -40,6 +40,7 @@ struct Args {
   int links = 5, knots = 10, threads = 1;
   std::string solver = "ipopt", json;
   int print_level = 0, max_iter = 3000, curvature = 1, scaling = 1, step_qp_iterations = -1;
+  int kink_damping = 1;
   double max_cpu_time = 3600.0;
 };
 
@@ -75,6 +76,7 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->num_threads = a.threads;
   lm->options.constraint_curvature = a.curvature == 1;
   lm->jacobi_scaling = a.scaling == 1;
+  lm->kink_damping = a.kink_damping == 1;
   if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
   lm->options.max_solver_time_in_seconds = a.max_cpu_time;
 }
@@ -134,11 +136,14 @@ void Usage() {
                "[--solver ipopt|cmc|penalty|augl|sqp|cmopt] "
                "[--threads T] [--json FILE] [--print-level N] [--max-iter N] "
                "[--max-cpu-time S] [--curvature 0|1] [--scaling 0|1] [--step-qp-iterations N]\n"
+               "[--kink-damping 0|1]\n"
                "  --max-iter: cmc's LM only (the baselines keep the reference's round caps)\n"
                "  --curvature, --scaling, --step-qp-iterations: cmc's LM and the baselines' rounds\n"
                "    (not sqp, whose steps have no constraints)\n"
                "  --curvature: the constraints' curvature in the model (default 1)\n"
                "  --scaling: Jacobi scaling of the variables (default 1)\n"
+               "  --kink-damping: more damping only on the blocks at a kink of the cost\n"
+               "    after a rejected step (default 1)\n"
                "  --step-qp-iterations: the step QP's active-set iterations per step\n"
                "    (default 20; 0: the QP's own cap, 3 (rows + variables) + 10)\n");
 }
@@ -168,6 +173,7 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--print-level") ok = integer(&a->print_level);
     else if (k == "--max-iter") ok = integer(&a->max_iter);
     else if (k == "--curvature") ok = integer(&a->curvature) && a->curvature <= 1;
+    else if (k == "--kink-damping") ok = integer(&a->kink_damping) && a->kink_damping <= 1;
     else if (k == "--scaling") ok = integer(&a->scaling) && a->scaling >= 0 && a->scaling <= 1;
     else if (k == "--step-qp-iterations")
       ok = integer(&a->step_qp_iterations) && a->step_qp_iterations >= 0;

@@ -39,6 +39,7 @@ using bench::ResultRow;
 struct Args {
   std::string solver = "cmc", json, trajectory, urdf = CMC_VISION60_URDF, guess = "feasible";
   int threads = 1, print_level = 0, max_iter = 1000, curvature = 0, step_qp_iterations = -1;
+  int kink_damping = 1;
   double max_cpu_time = 3600.0, function_tolerance = 0.0;
   std::string retraction = "orthographic", stop = "stationarity";
   std::array<int, 4> steps{{20, 10, 20, 20}};
@@ -129,6 +130,7 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->options.max_solver_time_in_seconds = a.max_cpu_time;
   lm->retraction.mutable_options().orthographic = a.retraction == "orthographic";
   if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
+  lm->kink_damping = a.kink_damping == 1;
 }
 
 bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, ResultRow* row,
@@ -176,13 +178,16 @@ void Usage() {
                "usage: quadruped_jump [--solver cmc|penalty|augl|sqp|cmopt|ipopt] [--threads T]\n"
                "                      [--json FILE] [--trajectory FILE.csv] [--print-level N]\n"
                "                      [--max-iter N] [--max-cpu-time S] [--steps S0,S1,S2,S3]\n"
-               "                      [--curvature 0|1] [--guess feasible|nearest] [--urdf FILE]\n"
+               "                      [--curvature 0|1] [--kink-damping 0|1]\n"
+               "                      [--guess feasible|nearest] [--urdf FILE]\n"
                "                      [--retraction orthographic|metric] [--function-tolerance F]\n"
                "                      [--stop stationarity|reference] [--step-qp-iterations N]\n"
                "  --guess: each knot's first feasible iterate (default) or its nearest feasible\n"
                "    point\n"
                "  --curvature: the constraints' curvature in cmc's model (default 0: the\n"
                "               Gauss-Newton model, which reaches the lower cost here)\n"
+               "  --kink-damping: more damping only on the blocks of variables at a kink of\n"
+               "    the cost after a rejected step (default 1; 0: the whole model's damping)\n"
                "  --retraction: Retract's orthographic start (default) or the metric\n"
                "    projection always (cmc and the baselines on its LM)\n"
                "  --function-tolerance: cmc stops when a step lowers the cost by at most F\n"
@@ -226,6 +231,7 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--threads") ok = integer(&a->threads) && a->threads >= 1;
     else if (k == "--print-level") ok = integer(&a->print_level);
     else if (k == "--curvature") ok = integer(&a->curvature) && a->curvature <= 1;
+    else if (k == "--kink-damping") ok = integer(&a->kink_damping) && a->kink_damping <= 1;
     else if (k == "--max-iter") ok = integer(&a->max_iter);
     else if (k == "--max-cpu-time") a->max_cpu_time = std::strtod(v, &end), ok = *end == '\0';
     else if (k == "--function-tolerance")

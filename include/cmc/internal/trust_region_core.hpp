@@ -153,6 +153,9 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
 //   EvalStatus Decrease(double* f_new, double* actual)   f(y) and f(x) - f(y)
 //   double normal_motion(), step_norm()   |y - x - B theta|, |y - x|
 //   void StoreMultipliers(Summary*)    the KKT multiplier estimates at x
+//   bool DampKinks(lambda, shortfall)  after a measured rejection: more damping where the cost
+//                                      is not differentiable along the step (true: retry at
+//                                      the same lambda)
 //   void Accept()                      x = y (the next Linearize is at y)
 //   double point_norm(); const P& point()
 template <class Sub, class... Callbacks>
@@ -261,6 +264,11 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
                                  "no decrease above the round-off of f",
                                  TerminationType::kFunctionTolerance));
       ++summary->rejected_steps;
+      // A step refuted by a kink of the cost: the Subproblem damps the blocks at the kink
+      // and the step is tried again at the same lambda.
+      if (r.ok() && std::isfinite(f_new) && !unmeasured &&
+          sub->DampKinks(lambda, predicted - actual))
+        continue;
       lambda = std::max(lambda * nu, options.min_damping * sub->scale());
       nu *= 2.0;
       continue;
@@ -403,6 +411,8 @@ class DenseSubproblem {
   }
   double normal_motion() const { return (y_ - *x_ - v_).norm(); }
   double step_norm() const { return (y_ - *x_).norm(); }
+  // A dense tangent basis mixes every variable into every coordinate: no block to damp.
+  bool DampKinks(double, double) { return false; }
   void Accept() { *x_ = y_; }
 
  private:

@@ -398,6 +398,8 @@ class MeritSubproblem {
   double normal_motion() const { return inner_.normal_motion(); }
   double step_norm() const { return inner_.step_norm(); }
   void Accept() { inner_.Accept(); }
+  // The merit's rejections keep the reference's rule (more damping on the whole model).
+  bool DampKinks(double, double) { return false; }
   int tangent_size() const { return inner_.tangent_size(); }
 
  private:

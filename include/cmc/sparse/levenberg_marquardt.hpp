@@ -34,6 +34,12 @@
 // model without the curvature's negative part (per component: its eigenvalues below zero
 // removed), at the same damping, rather than a larger damping (see SolveStep).
 //
+// Kinks (kink_damping, on by default): a cost that is not differentiable at some point (a max,
+// an abs, a clipped scale) pins a variable that reaches the kink, since every step moving it
+// across mispredicts at any length. A rejected step whose model error comes from such
+// variables raises the damping of their blocks only (SparseSubproblem::DampKinks), so the
+// other blocks go on converging; on a smooth cost it never acts.
+//
 // Scaling (jacobi_scaling, on by default): the solve runs in the variables s (.) x with
 // s_j = 1 + |column j of the cost Jacobian| at the feasible start, so bases, cones, damping and
 // the retraction's metric are those of the scaled variables. The returned x, the costs, the
@@ -52,6 +58,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <limits>
 #include <map>
 #include <memory>
@@ -417,9 +424,126 @@ class SparseSubproblem {
   }
   double normal_motion() const { return normal_motion_; }
   double step_norm() const { return (y_ - *x_).norm(); }
-  void Accept() { *x_ = y_; }
+  void Accept() {
+    *x_ = y_;
+    for (double& w : kink_weight_) w = std::max(1.0, w / kKinkRelax);
+  }
+
+  // Called by the loop after a rejected step whose cost was measured (shortfall: the
+  // predicted minus the actual decrease). Where the cost is not differentiable (a max, an abs,
+  // a clipped scale inside a residual: the quadruped's jerk costs scale by max(0.02 / dt, 1)),
+  // an iterate that reaches the kink stays on it: every step that moves the kinked variable
+  // across mispredicts at first order, at any length, so raising the damping of the whole
+  // model shrinks every block's step until the solve stops, far from stationary in the other
+  // blocks. Here the step's model error is traced to the variables that cause it, and only
+  // their blocks get more damping (the loop then retries at the same lambda):
+  //  - cost k's share of the error, c_k = 0.5 (|r_k(y)|^2 - |r_k(x) + J_k (y - x)|^2), sums to
+  //    the Gauss-Newton model's error at the displacement the step made;
+  //  - the costs with the largest shares, each variable moved alone by its part of y - x
+  //    (and by 1/2, 1/4 of it): a variable at a kink leaves a linearization error e(t) that
+  //    is linear in the step fraction t (e(1/2) = e(1) / 2), a smooth one a quadratic one
+  //    (e(1) / 4). A ratio of at least kKinkRatio at both halvings, with the variable alone
+  //    making most of its cost's error, marks its block;
+  //  - the marked costs' shares must explain a quarter of the shortfall, so that round-off
+  //    in a tiny step's errors never marks anything.
+  // A marked block's damping, lambda times its weight, gets kKinkRaise times the weight (up to
+  // the loop's max_damping); each accepted step divides the weights by kKinkRelax (down to 1).
+  // Weights, not floors: a rejection that raises lambda still shortens every block's step.
+  // Returns false when nothing was marked or raised: the loop then raises lambda as usual.
+  bool DampKinks(double lambda, double shortfall) {
+    if (!kink_damping_ || kink_weight_.empty() || !(shortfall > 0.0)) return false;
+    const int nc = costs_.num_costs();
+    kink_share_.clear();
+    double total = 0.0;
+    for (int k = 0; k < nc; ++k) {
+      LinearizedResidual(k, &kink_lin_);
+      const double w = group_.empty() ? 1.0 : group_weight_[At(group_[At(k)])];
+      const double share =
+          0.5 * w * (costs_y_.Residual(k).squaredNorm() - kink_lin_.squaredNorm());
+      if (share > 0.0) {
+        kink_share_.emplace_back(share, k);
+        total += share;
+      }
+    }
+    if (!(total > 0.0)) return false;
+    std::sort(kink_share_.begin(), kink_share_.end(), std::greater<>());
+    z_ = *x_;
+    std::vector<int> marked;
+    double covered = 0.0, explained = 0.0;
+    for (std::size_t s = 0; s < kink_share_.size() && s < kMaxKinkCosts && covered < 0.9 * total;
+         ++s) {
+      covered += kink_share_[s].first;
+      const int k = kink_share_[s].second;
+      const int id = problem_.costs()[At(k)].factor;
+      const FactorInfo& info = problem_.factor(id);
+      LinearizedResidual(k, &kink_lin_);
+      const double error = (costs_y_.Residual(k) - kink_lin_).norm();  // cost k's, all moved
+      bool any = false;
+      for (std::size_t j = 0; j < info.variables.size(); ++j) {
+        const int v = info.variables[j];
+        const int o = problem_.variable_offset(v), m = info.block_sizes[j];
+        const auto J = costs_.JacobianBlock(k, static_cast<int>(j));
+        // e(t) for t = 1, 1/2, ..., 2^-kKinkHalvings, stopping at the first ratio that fails.
+        bool kink = true;
+        double previous = 0.0;
+        for (int h = 0; h <= kKinkHalvings && kink; ++h) {
+          const double t = 1.0 / static_cast<double>(1 << h);
+          z_.segment(o, m) = x_->segment(o, m) + t * (y_ - *x_).segment(o, m);
+          kink = problem_.EvaluateFactor(id, z_, &kink_out_) == EvalStatus::kOk &&
+                 kink_out_.allFinite();
+          if (!kink) break;
+          kink_out_ /= info.sigma;
+          kink_out_ -= costs_.Residual(k);
+          kink_out_.noalias() -= t * (J * (y_ - *x_).segment(o, m));
+          const double e = kink_out_.norm();
+          kink = h == 0 ? e > 0.5 * error : e >= kKinkRatio * previous;
+          previous = e;
+        }
+        z_.segment(o, m) = x_->segment(o, m);
+        if (!kink) continue;
+        const int c = problem_.component_of(v);
+        marked.push_back(c >= 0 ? c : free_block_[At(v)]);
+        any = true;
+      }
+      if (any) explained += kink_share_[s].first;
+    }
+    if (!(explained >= 0.25 * shortfall)) return false;
+    std::sort(marked.begin(), marked.end());
+    marked.erase(std::unique(marked.begin(), marked.end()), marked.end());
+    const double cap = std::max(1.0, options_.max_damping * scale_ / lambda);
+    bool raised = false;
+    for (int b : marked) {
+      double& w = kink_weight_[At(b)];
+      const double raise = std::min(cap, kKinkRaise * w);
+#ifdef CMC_KINK_TRACE
+      std::fprintf(stderr, "kink mark block %d weight %.3e -> %.3e explained %.3e shortfall %.3e\n", b, w, raise, explained, shortfall);
+#endif
+      if (!(raise > w)) continue;
+      w = raise;
+      raised = true;
+    }
+    return raised;
+  }
+  void set_kink_damping(bool on) { kink_damping_ = on; }
 
  private:
+  static constexpr double kKinkRatio = 0.375;  // between a kink's 1/2 and a smooth 1/4
+  // Two halvings: a kink within the first quarter of the step (the iterate at or next to it).
+  static constexpr int kKinkHalvings = 2;
+  static constexpr double kKinkRaise = 16.0;
+  static constexpr double kKinkRelax = 2.0;
+  static constexpr std::size_t kMaxKinkCosts = 256;
+
+  // r_k(x) + J_k (y - x): cost k's Gauss-Newton prediction of its residual at the trial point.
+  void LinearizedResidual(int k, Eigen::VectorXd* lin) const {
+    const FactorInfo& info = problem_.factor(problem_.costs()[At(k)].factor);
+    *lin = costs_.Residual(k);
+    for (std::size_t j = 0; j < info.variables.size(); ++j) {
+      const int o = problem_.variable_offset(info.variables[j]);
+      lin->noalias() += costs_.JacobianBlock(k, static_cast<int>(j)) *
+                        (y_ - *x_).segment(o, info.block_sizes[j]);
+    }
+  }
   static std::size_t At(int i) { return static_cast<std::size_t>(i); }
   static BlockQpOptions Uncapped(BlockQpOptions o) {
     o.max_iterations = 0;  // the QP's own cap, 3 (rows + variables) + 10
@@ -431,7 +555,10 @@ class SparseSubproblem {
   // The step QP on M + lambda I (M: one of the models, all on A's pattern).
   QpInfo SolveDamped(const Eigen::SparseMatrix<double>& M, double lambda) {
     H_ = M;
-    for (int i = 0; i < n_; ++i) H_.valuePtr()[diag_[At(i)]] += lambda;
+    for (std::size_t b = 0; b < size_.size(); ++b) {
+      const double damping = lambda * kink_weight_[b];
+      for (int i = offset_[b]; i < offset_[b] + size_[b]; ++i) H_.valuePtr()[diag_[At(i)]] += damping;
+    }
     const QpInfo info = qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
     // A capped QP that has not lowered the model yet spent its iterations on degenerate steps
     // (blocking rows added at step length zero, many rows through theta = 0): its zero step
@@ -594,6 +721,7 @@ class SparseSubproblem {
     d_.setZero(n_);
     theta_.setZero(n_);
     working_.assign(At(nb), FlagList<Dynamic>());
+    kink_weight_.assign(At(nb), 1.0);
     layout_ready_ = true;
   }
 
@@ -779,6 +907,10 @@ class SparseSubproblem {
   FrameStatus frame_status_ = FrameStatus::kOk;
   double f_ = 0.0, grad_norm_ = 0.0, scale_ = 1.0, normal_motion_ = 0.0;
   int num_active_ = 0;
+  bool kink_damping_ = true;
+  std::vector<double> kink_weight_;  // per tangent block: its damping is lambda times this
+  std::vector<std::pair<double, int>> kink_share_;  // DampKinks' scratch
+  Eigen::VectorXd z_, kink_out_, kink_lin_;
 };
 
 }  // namespace internal
@@ -798,6 +930,11 @@ class LevenbergMarquardt {
   // bends the valley and the steps become short. The gradient test is on the scaled
   // projected gradient.
   bool jacobi_scaling = true;
+  // Per-block damping where the cost is not differentiable (SparseSubproblem::DampKinks): a
+  // rejected step whose model error comes from variables at a kink of the cost raises the
+  // damping of their blocks only, so the other blocks go on converging. No effect on a
+  // smooth cost (its linearization errors are quadratic).
+  bool kink_damping = true;
   // The step QP (cmc/sparse/step_qp.hpp). Its active-set iterations are capped at 20 per step:
   // each iterate of the primal method is feasible and lowers the model, so a capped step is
   // still a descent step (the ratio test judges it), and its working set warm-starts the next
@@ -845,6 +982,7 @@ class LevenbergMarquardt {
     }
     internal::SparseSubproblem sub(problem, options, policy, num_threads, x, inv_scale,
                                    step_qp);
+    sub.set_kink_damping(kink_damping);
     Summary out = cmc::internal::RunTrustRegion(options, &sub, &summary, clock, callbacks...);
     out.tangent_dimension = sub.tangent_size();
     return out;
