@@ -40,7 +40,7 @@ struct Args {
   int links = 5, knots = 10, threads = 1;
   std::string solver = "ipopt", json;
   int print_level = 0, max_iter = 3000, curvature = 1, scaling = 1, step_qp_iterations = -1;
-  int kink_damping = 1;
+  int kink_damping = -1;  // -1: each method's own (cmc on, the baselines' reference LM off)
   double max_cpu_time = 3600.0;
 };
 
@@ -76,7 +76,7 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->num_threads = a.threads;
   lm->options.constraint_curvature = a.curvature == 1;
   lm->jacobi_scaling = a.scaling == 1;
-  lm->kink_damping = a.kink_damping == 1;
+  if (a.kink_damping >= 0) lm->kink_damping = a.kink_damping == 1;
   if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
   lm->options.max_solver_time_in_seconds = a.max_cpu_time;
 }
@@ -143,7 +143,7 @@ void Usage() {
                "  --curvature: the constraints' curvature in the model (default 1)\n"
                "  --scaling: Jacobi scaling of the variables (default 1)\n"
                "  --kink-damping: more damping only on the blocks at a kink of the cost\n"
-               "    after a rejected step (default 1)\n"
+               "    after a rejected step (default: 1 for cmc, 0 for the baselines)\n"
                "  --step-qp-iterations: the step QP's active-set iterations per step\n"
                "    (default 20; 0: the QP's own cap, 3 (rows + variables) + 10)\n");
 }

@@ -39,7 +39,7 @@ using bench::ResultRow;
 struct Args {
   std::string solver = "cmc", json, trajectory, urdf = CMC_VISION60_URDF, guess = "feasible";
   int threads = 1, print_level = 0, max_iter = 1000, curvature = 0, step_qp_iterations = -1;
-  int kink_damping = 1;
+  int kink_damping = -1;  // -1: each method's own (cmc on, the baselines' reference LM off)
   double max_cpu_time = 3600.0, function_tolerance = 0.0;
   std::string retraction = "orthographic", stop = "stationarity";
   std::array<int, 4> steps{{20, 10, 20, 20}};
@@ -130,7 +130,7 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->options.max_solver_time_in_seconds = a.max_cpu_time;
   lm->retraction.mutable_options().orthographic = a.retraction == "orthographic";
   if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
-  lm->kink_damping = a.kink_damping == 1;
+  if (a.kink_damping >= 0) lm->kink_damping = a.kink_damping == 1;
 }
 
 bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, ResultRow* row,
@@ -140,6 +140,7 @@ bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, Re
   const bool reference = a.stop == "reference";
   cmc::sparse::LevenbergMarquardt lm =
       reference ? cmc::sparse::internal::InnerLm(100) : cmc::sparse::LevenbergMarquardt{};
+  lm.kink_damping = true;  // cmc's own; the reference's stop only takes the reference's rule
   Configure(a, &lm);
   if (!reference) lm.options.max_iterations = a.max_iter;
   if (!reference || a.function_tolerance > 0.0)
@@ -187,7 +188,8 @@ void Usage() {
                "  --curvature: the constraints' curvature in cmc's model (default 0: the\n"
                "               Gauss-Newton model, which reaches the lower cost here)\n"
                "  --kink-damping: more damping only on the blocks of variables at a kink of\n"
-               "    the cost after a rejected step (default 1; 0: the whole model's damping)\n"
+               "    the cost after a rejected step (default: 1 for cmc, 0 for the baselines,\n"
+               "    whose reference LM raises the whole model's damping)\n"
                "  --retraction: Retract's orthographic start (default) or the metric\n"
                "    projection always (cmc and the baselines on its LM)\n"
                "  --function-tolerance: cmc stops when a step lowers the cost by at most F\n"

@@ -168,14 +168,16 @@ auto SolveWith(const LevenbergMarquardt& lm, Callbacks&... callbacks) {
   };
 }
 
-// The reference's LM (GTSAM's, default parameters): it counts accepted steps only, and it
-// stops after an accepted step that lowers the cost by at most 1e-5 of it (GTSAM's default
-// relative error tolerance).
+// The reference's LM (GTSAM's, default parameters): it counts accepted steps only, it stops
+// after an accepted step that lowers the cost by at most 1e-5 of it (GTSAM's default relative
+// error tolerance), and a rejected step raises the damping of the whole model (no
+// kink_damping).
 inline LevenbergMarquardt InnerLm(int max_iterations) {
   LevenbergMarquardt lm;
   lm.options.max_iterations = max_iterations;
   lm.options.count_rejected_steps = false;
   lm.options.function_tolerance = 1e-5;
+  lm.kink_damping = false;
   return lm;
 }
 

@@ -515,8 +515,9 @@ class SparseSubproblem {
     for (int b : marked) {
       double& w = kink_weight_[At(b)];
       const double raise = std::min(cap, kKinkRaise * w);
-#ifdef CMC_KINK_TRACE
-      std::fprintf(stderr, "kink mark block %d weight %.3e -> %.3e explained %.3e shortfall %.3e\n", b, w, raise, explained, shortfall);
+#ifdef CMC_TR_TRACE
+      std::fprintf(stderr, "kink block %d weight %.3e -> %.3e (explained %.3e of %.3e)\n", b, w,
+                   raise, explained, shortfall);
 #endif
       if (!(raise > w)) continue;
       w = raise;
