@@ -431,7 +431,7 @@ struct PullScalar {
 
 }  // namespace
 
-TEST_CASE("sparse LM: a kink of the cost damps its own block only", "[sparse][lm][hard]") {
+TEST_CASE("sparse LM: a kink of the cost does not stop the other blocks", "[sparse][lm][hard]") {
   // f = sum_i [0.5 (3 (p_ix + 2) s(t))^2 + 0.5 |p_i - q_i|^2 / 9] + 0.5 ((t - 0.5) / 0.1)^2
   // with |p_i| = 1, t >= 0.1, s(t) = max(1 / t, 1). Along t, f rises right of t = 1 (slope 50)
   // and falls left of it (slope 50 - sum_i a_i^2 < 0, a_i = 3 (p_ix + 2) >= 3, 8 points), so
@@ -501,4 +501,55 @@ TEST_CASE("sparse LM: a kink of the cost damps its own block only", "[sparse][lm
   CHECK(std::abs(x_off[problem.variable_offset(t.id())] - 1.0) < 1e-6);
   CHECK(circle_gradient(x_off) > 1e-3);
   CHECK(s.final_cost < off.final_cost);
+}
+
+namespace {
+
+// r = 3 (p_x + 2) / t: the kinked pull's smooth counterpart.
+struct SmoothPull {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<2, 1>;
+  template <class T>
+  bool operator()(const Vector<2, T>& p, const Vector<1, T>& t, Vector<1, T>& r) const {
+    r[0] = 3.0 * (p[0] + 2.0) / t[0];
+    return true;
+  }
+};
+
+}  // namespace
+
+TEST_CASE("sparse LM: on a smooth cost the kink damping changes nothing", "[sparse][lm]") {
+  // The kink test's problem with s(t) = 1 / t, from t = 0.15, where 1 / t bends enough to
+  // reject some steps: every residual is smooth, so the rejected steps' linearization errors
+  // are quadratic and no block may be marked. The solves with and without kink damping are
+  // then the same to the last bit.
+  constexpr int kN = 8;
+  const double kPi = std::acos(-1.0);
+  cmc::Problem problem;
+  const auto t = problem.AddVariable<1>(Vector<1>(0.15));
+  REQUIRE(problem.AddInequality(AtLeast{0.1}, t).ok());
+  REQUIRE(problem.AddCost(PullScalar{3.0}, 0.1, t).ok());
+  for (int i = 0; i < kN; ++i) {
+    const double a = 2.0 * kPi * i / kN;
+    const auto p = problem.AddVariable<2>(Vector<2>(std::cos(a + 2.0), std::sin(a + 2.0)));
+    REQUIRE(problem.AddEquality(OnCircle{}, p).ok());
+    REQUIRE(problem.AddCost(SmoothPull{}, 1.0, p, t).ok());
+    REQUIRE(problem.AddCost(Pull{Vector<2>(2.0 * std::cos(a), 2.0 * std::sin(a))}, 3.0, p).ok());
+  }
+  REQUIRE(problem.Finalize());
+  std::vector<Eigen::VectorXd> xs;
+  std::vector<cmc::Summary> ss;
+  for (bool kink_damping : {true, false}) {
+    cmc::sparse::LevenbergMarquardt lm;
+    lm.kink_damping = kink_damping;
+    Eigen::VectorXd x = problem.initial_point();
+    ss.push_back(lm.Solve(problem, &x));
+    INFO(ss.back().FullReport());
+    CHECK(ss.back().converged());
+    xs.push_back(x);
+  }
+  CHECK(ss[0].rejected_steps > 0);  // there were rejections to trace
+  CHECK(ss[0].iterations == ss[1].iterations);
+  CHECK(ss[0].rejected_steps == ss[1].rejected_steps);
+  CHECK((xs[0].array() == xs[1].array()).all());
 }

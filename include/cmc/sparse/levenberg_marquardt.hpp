@@ -38,7 +38,8 @@
 // an abs, a clipped scale) pins a variable that reaches the kink, since every step moving it
 // across mispredicts at any length. A rejected step whose model error comes from such
 // variables raises the damping of their blocks only (SparseSubproblem::DampKinks), so the
-// other blocks go on converging; on a smooth cost it never acts.
+// other blocks go on converging. A smooth cost's errors are quadratic over short moves, so
+// there it acts only on long steps far beyond a residual's quadratic range.
 //
 // Scaling (jacobi_scaling, on by default): the solve runs in the variables s (.) x with
 // s_j = 1 + |column j of the cost Jacobian| at the feasible start, so bases, cones, damping and
@@ -442,16 +443,23 @@ class SparseSubproblem {
   //  - the costs with the largest shares, each variable moved alone by its part of y - x
   //    (and by 1/2, 1/4 of it): a variable at a kink leaves a linearization error e(t) that
   //    is linear in the step fraction t (e(1/2) = e(1) / 2), a smooth one a quadratic one
-  //    (e(1) / 4). A ratio of at least kKinkRatio at both halvings, with the variable alone
-  //    making most of its cost's error, marks its block;
+  //    (e(1) / 4) while the move is within its quadratic range. A ratio of at least
+  //    kKinkRatio at both halvings, with the variable alone making kKinkShare of its cost's
+  //    error, marks its block. (A smooth residual far beyond its quadratic range on a long
+  //    step, such as atan over a move of 100, can pass too: there this acts as a per-block
+  //    trust region.)
   //  - the marked costs' shares must explain a quarter of the shortfall, so that round-off
   //    in a tiny step's errors never marks anything.
   // A marked block's damping, lambda times its weight, gets kKinkRaise times the weight (up to
-  // the loop's max_damping); each accepted step divides the weights by kKinkRelax (down to 1).
+  // kMaxKinkWeight); each accepted step divides the weights by kKinkRelax (down to 1). At most
+  // kMaxKinkRetries raises in a row at one lambda.
   // Weights, not floors: a rejection that raises lambda still shortens every block's step.
   // Returns false when nothing was marked or raised: the loop then raises lambda as usual.
   bool DampKinks(double lambda, double shortfall) {
     if (!kink_damping_ || kink_weight_.empty() || !(shortfall > 0.0)) return false;
+    // At most kMaxKinkRetries in a row at one lambda: each retry is a whole trial step.
+    if (lambda != kink_lambda_) kink_lambda_ = lambda, kink_retries_ = 0;
+    if (kink_retries_ >= kMaxKinkRetries) return false;
     const int nc = costs_.num_costs();
     kink_share_.clear();
     double total = 0.0;
@@ -492,11 +500,14 @@ class SparseSubproblem {
           kink = problem_.EvaluateFactor(id, z_, &kink_out_) == EvalStatus::kOk &&
                  kink_out_.allFinite();
           if (!kink) break;
-          kink_out_ /= info.sigma;
+          kink_out_ *= 1.0 / info.sigma;  // as EvaluateCosts whitens, to the last bit
           kink_out_ -= costs_.Residual(k);
           kink_out_.noalias() -= t * (J * (y_ - *x_).segment(o, m));
           const double e = kink_out_.norm();
-          kink = h == 0 ? e > 0.5 * error : e >= kKinkRatio * previous;
+          // Errors at the residuals' round-off have no shape to test.
+          const double noise = 64.0 * std::numeric_limits<double>::epsilon() *
+                               (costs_.Residual(k).norm() + costs_y_.Residual(k).norm());
+          kink = h == 0 ? e > kKinkShare * error && e > noise : e >= kKinkRatio * previous;
           previous = e;
         }
         z_.segment(o, m) = x_->segment(o, m);
@@ -510,11 +521,10 @@ class SparseSubproblem {
     if (!(explained >= 0.25 * shortfall)) return false;
     std::sort(marked.begin(), marked.end());
     marked.erase(std::unique(marked.begin(), marked.end()), marked.end());
-    const double cap = std::max(1.0, options_.max_damping * scale_ / lambda);
     bool raised = false;
     for (int b : marked) {
       double& w = kink_weight_[At(b)];
-      const double raise = std::min(cap, kKinkRaise * w);
+      const double raise = std::min(kMaxKinkWeight, kKinkRaise * w);
 #ifdef CMC_TR_TRACE
       std::fprintf(stderr, "kink block %d weight %.3e -> %.3e (explained %.3e of %.3e)\n", b, w,
                    raise, explained, shortfall);
@@ -523,14 +533,23 @@ class SparseSubproblem {
       w = raise;
       raised = true;
     }
+    if (raised) ++kink_retries_;
     return raised;
   }
   void set_kink_damping(bool on) { kink_damping_ = on; }
 
  private:
   static constexpr double kKinkRatio = 0.375;  // between a kink's 1/2 and a smooth 1/4
-  // Two halvings: a kink within the first quarter of the step (the iterate at or next to it).
+  // Two halvings: for a kink at the fraction t* of the move, e(t) = K (t - t*)+ passes them
+  // when t* < 0.1 (the iterate at or next to the kink); a kink further on is left to lambda,
+  // whose shorter steps bring the iterate to it.
   static constexpr int kKinkHalvings = 2;
+  static constexpr double kKinkShare = 0.4;  // of its cost's error, the variable's alone
+  // A block's weight stays below this, and its damping below max_damping (SolveDamped). As
+  // the other blocks converge lambda falls, so a pinned variable needs large weights; halving
+  // releases the largest within 40 accepted steps.
+  static constexpr double kMaxKinkWeight = 1e12;
+  static constexpr int kMaxKinkRetries = 4;
   static constexpr double kKinkRaise = 16.0;
   static constexpr double kKinkRelax = 2.0;
   static constexpr std::size_t kMaxKinkCosts = 256;
@@ -557,7 +576,9 @@ class SparseSubproblem {
   QpInfo SolveDamped(const Eigen::SparseMatrix<double>& M, double lambda) {
     H_ = M;
     for (std::size_t b = 0; b < size_.size(); ++b) {
-      const double damping = lambda * kink_weight_[b];
+      // lambda * weight, but never above max_damping (where lambda itself stops the solve).
+      const double damping =
+          std::min(lambda * kink_weight_[b], std::max(lambda, options_.max_damping * scale_));
       for (int i = offset_[b]; i < offset_[b] + size_[b]; ++i) H_.valuePtr()[diag_[At(i)]] += damping;
     }
     const QpInfo info = qp_.Solve(H_, d_, qp_blocks_, &theta_, &working_);
@@ -910,6 +931,8 @@ class SparseSubproblem {
   int num_active_ = 0;
   bool kink_damping_ = true;
   std::vector<double> kink_weight_;  // per tangent block: its damping is lambda times this
+  double kink_lambda_ = 0.0;  // the lambda of the last DampKinks call, and its retries
+  int kink_retries_ = 0;
   std::vector<std::pair<double, int>> kink_share_;  // DampKinks' scratch
   Eigen::VectorXd z_, kink_out_, kink_lin_;
 };
@@ -933,8 +956,8 @@ class LevenbergMarquardt {
   bool jacobi_scaling = true;
   // Per-block damping where the cost is not differentiable (SparseSubproblem::DampKinks): a
   // rejected step whose model error comes from variables at a kink of the cost raises the
-  // damping of their blocks only, so the other blocks go on converging. No effect on a
-  // smooth cost (its linearization errors are quadratic).
+  // damping of their blocks only, so the other blocks go on converging. On a smooth cost
+  // only a long step far beyond a residual's quadratic range can trigger it.
   bool kink_damping = true;
   // The step QP (cmc/sparse/step_qp.hpp). Its active-set iterations are capped at 20 per step:
   // each iterate of the primal method is feasible and lowers the model, so a capped step is
