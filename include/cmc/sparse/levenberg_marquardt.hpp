@@ -323,10 +323,11 @@ class SparseSubproblem {
   // step uses the model whose prediction came closer to the actual decrease (as NL2SOL chooses
   // between its Gauss-Newton and augmented models). Far from a solution the curvature, from
   // multiplier estimates of a non-stationary point, often predicts worse than A_GN; near one A
-  // is the accurate model. Measured on the (5, 10) chain (`chain_trajectory --links 5 --knots 10
-  // --solver cmc --max-iter 5000`): 982 iterations; 1959 with A alone (the same command at
-  // commit c115313); `--curvature 0` (A_GN alone) stops after 505 at FUNCTION_TOLERANCE
-  // (linear convergence). The first step uses A_GN.
+  // is the accurate model. When this choice came in, the (5, 10) chain (`chain_trajectory
+  // --links 5 --knots 10 --solver cmc --max-iter 5000`) took 982 iterations, 1959 with A alone
+  // (the same command at commit c115313). Later changes moved its path: on 2026-12-24 it
+  // converges in 1994 iterations to cost 0.03277, and with `--curvature 0` (A_GN alone) in 393
+  // to a higher minimum, 0.04312. The first step uses A_GN.
   QpInfo SolveStep(double lambda) {
     const bool gauss_newton = UseGaussNewton();
     const QpInfo info = SolveDamped(gauss_newton ? A_gauss_newton_ : A_, lambda);
