@@ -428,6 +428,43 @@ struct PullScalar {
     return true;
   }
 };
+// r = 3 (p_x + 2) / t: the kinked pull's smooth counterpart.
+struct SmoothPull {
+  static constexpr int kOutputSize = 1;
+  using Blocks = cmc::BlockSizes<2, 1>;
+  template <class T>
+  bool operator()(const Vector<2, T>& p, const Vector<1, T>& t, Vector<1, T>& r) const {
+    r[0] = 3.0 * (p[0] + 2.0) / t[0];
+    return true;
+  }
+};
+
+// Eight points p_i on unit circles, each pulled towards q_i (sigma 3) and by Scaled over
+// (p_i, t); t >= 0.1 starts at t0 and is pulled towards t_target (sigma 0.1).
+constexpr int kCircles = 8;
+struct Circles {
+  cmc::Problem problem;
+  cmc::Variable<1> t;
+  std::vector<cmc::Variable<2>> p;
+  std::vector<Vector<2>> q;
+};
+template <class Scaled>
+void BuildCircles(double t0, double t_target, Circles* c) {
+  const double kPi = std::acos(-1.0);
+  c->t = c->problem.AddVariable<1>(Vector<1>(t0));
+  REQUIRE(c->problem.AddInequality(AtLeast{0.1}, c->t).ok());
+  REQUIRE(c->problem.AddCost(PullScalar{t_target}, 0.1, c->t).ok());
+  for (int i = 0; i < kCircles; ++i) {
+    const double a = 2.0 * kPi * i / kCircles;
+    c->q.emplace_back(2.0 * std::cos(a), 2.0 * std::sin(a));
+    c->p.push_back(c->problem.AddVariable<2>(Vector<2>(std::cos(a + 2.0), std::sin(a + 2.0))));
+    REQUIRE(c->problem.AddEquality(OnCircle{}, c->p.back()).ok());
+    REQUIRE(c->problem.AddCost(Scaled{}, 1.0, c->p.back(), c->t).ok());
+    REQUIRE(c->problem.AddCost(Pull{c->q.back()}, 3.0, c->p.back()).ok());
+  }
+  REQUIRE(c->problem.Finalize());
+  REQUIRE(c->problem.num_components() == kCircles + 1);
+}
 
 }  // namespace
 
@@ -436,32 +473,19 @@ TEST_CASE("sparse LM: a kink of the cost does not stop the other blocks", "[spar
   // with |p_i| = 1, t >= 0.1, s(t) = max(1 / t, 1). Along t, f rises right of t = 1 (slope 50)
   // and falls left of it (slope 50 - sum_i a_i^2 < 0, a_i = 3 (p_ix + 2) >= 3, 8 points), so
   // every minimizer has t = 1, at the kink, with each p_i stationary on its circle for s = 1.
-  constexpr int kN = 8;
-  const double kPi = std::acos(-1.0);
-  cmc::Problem problem;
-  std::vector<cmc::Variable<2>> p;
-  std::vector<Vector<2>> q;
-  const auto t = problem.AddVariable<1>(Vector<1>(2.0));
-  REQUIRE(problem.AddInequality(AtLeast{0.1}, t).ok());
-  REQUIRE(problem.AddCost(PullScalar{0.5}, 0.1, t).ok());
-  for (int i = 0; i < kN; ++i) {
-    const double a = 2.0 * kPi * i / kN;
-    q.emplace_back(2.0 * std::cos(a), 2.0 * std::sin(a));
-    p.push_back(problem.AddVariable<2>(Vector<2>(std::cos(a + 2.0), std::sin(a + 2.0))));
-    REQUIRE(problem.AddEquality(OnCircle{}, p.back()).ok());
-    REQUIRE(problem.AddCost(KinkedPull{}, 1.0, p.back(), t).ok());
-    REQUIRE(problem.AddCost(Pull{q.back()}, 3.0, p.back()).ok());
-  }
-  REQUIRE(problem.Finalize());
-  REQUIRE(problem.num_components() == kN + 1);
+  // (BuildCircles with KinkedPull, from t = 2, pulled towards 0.5.)
+  Circles c;
+  BuildCircles<KinkedPull>(2.0, 0.5, &c);
+  const cmc::Problem& problem = c.problem;
+  const cmc::Variable<1>& t = c.t;
   // The largest tangential gradient of f over the circles at x, with s(t) at x.
   auto circle_gradient = [&](const Eigen::VectorXd& x) {
     const double s = KinkScale(x[problem.variable_offset(t.id())]);
     double worst = 0.0;
-    for (int i = 0; i < kN; ++i) {
-      const Vector<2> pi = x.segment<2>(problem.variable_offset(p[static_cast<std::size_t>(i)].id()));
-      const Vector<2> grad = 9.0 * s * s * (pi[0] + 2.0) * Vector<2>(1.0, 0.0) +
-                             (pi - q[static_cast<std::size_t>(i)]) / 9.0;
+    for (std::size_t i = 0; i < c.p.size(); ++i) {
+      const Vector<2> pi = x.segment<2>(problem.variable_offset(c.p[i].id()));
+      const Vector<2> grad =
+          9.0 * s * s * (pi[0] + 2.0) * Vector<2>(1.0, 0.0) + (pi - c.q[i]) / 9.0;
       worst = std::max(worst, std::abs(Vector<2>(-pi[1], pi[0]).dot(grad)));
     }
     return worst;
@@ -503,47 +527,20 @@ TEST_CASE("sparse LM: a kink of the cost does not stop the other blocks", "[spar
   CHECK(s.final_cost < off.final_cost);
 }
 
-namespace {
-
-// r = 3 (p_x + 2) / t: the kinked pull's smooth counterpart.
-struct SmoothPull {
-  static constexpr int kOutputSize = 1;
-  using Blocks = cmc::BlockSizes<2, 1>;
-  template <class T>
-  bool operator()(const Vector<2, T>& p, const Vector<1, T>& t, Vector<1, T>& r) const {
-    r[0] = 3.0 * (p[0] + 2.0) / t[0];
-    return true;
-  }
-};
-
-}  // namespace
-
 TEST_CASE("sparse LM: on a smooth cost the kink damping changes nothing", "[sparse][lm]") {
   // The kink test's problem with s(t) = 1 / t, from t = 0.15, where 1 / t bends enough to
   // reject some steps: every residual is smooth, so the rejected steps' linearization errors
   // are quadratic and no block may be marked. The solves with and without kink damping are
   // then the same to the last bit.
-  constexpr int kN = 8;
-  const double kPi = std::acos(-1.0);
-  cmc::Problem problem;
-  const auto t = problem.AddVariable<1>(Vector<1>(0.15));
-  REQUIRE(problem.AddInequality(AtLeast{0.1}, t).ok());
-  REQUIRE(problem.AddCost(PullScalar{3.0}, 0.1, t).ok());
-  for (int i = 0; i < kN; ++i) {
-    const double a = 2.0 * kPi * i / kN;
-    const auto p = problem.AddVariable<2>(Vector<2>(std::cos(a + 2.0), std::sin(a + 2.0)));
-    REQUIRE(problem.AddEquality(OnCircle{}, p).ok());
-    REQUIRE(problem.AddCost(SmoothPull{}, 1.0, p, t).ok());
-    REQUIRE(problem.AddCost(Pull{Vector<2>(2.0 * std::cos(a), 2.0 * std::sin(a))}, 3.0, p).ok());
-  }
-  REQUIRE(problem.Finalize());
+  Circles c;
+  BuildCircles<SmoothPull>(0.15, 3.0, &c);
   std::vector<Eigen::VectorXd> xs;
   std::vector<cmc::Summary> ss;
   for (bool kink_damping : {true, false}) {
     cmc::sparse::LevenbergMarquardt lm;
     lm.kink_damping = kink_damping;
-    Eigen::VectorXd x = problem.initial_point();
-    ss.push_back(lm.Solve(problem, &x));
+    Eigen::VectorXd x = c.problem.initial_point();
+    ss.push_back(lm.Solve(c.problem, &x));
     INFO(ss.back().FullReport());
     CHECK(ss.back().converged());
     xs.push_back(x);
