@@ -398,48 +398,30 @@ template <class T>
 T KinkScale(const T& t) {
   return t < 1.0 ? T(1.0 / t) : T(1.0);
 }
-// r = 3 (p_x + 2) max(1 / t, 1).
-struct KinkedPull {
+// r = 3 (p_x + 2) s(t), with s(t) = max(1 / t, 1) (kinked) or 1 / t (its smooth counterpart).
+struct ScaledPull {
+  bool kinked = true;
   static constexpr int kOutputSize = 1;
   using Blocks = cmc::BlockSizes<2, 1>;
   template <class T>
   bool operator()(const Vector<2, T>& p, const Vector<1, T>& t, Vector<1, T>& r) const {
-    r[0] = 3.0 * (p[0] + 2.0) * KinkScale(t[0]);
+    r[0] = 3.0 * (p[0] + 2.0) * (kinked ? KinkScale(t[0]) : T(1.0 / t[0]));
     return true;
   }
 };
-struct AtLeast {
-  double lower = 0.0;
-  static constexpr int kOutputSize = 1;
-  using Blocks = cmc::BlockSizes<1>;
-  template <class T>
-  bool operator()(const Vector<1, T>& t, Vector<1, T>& g) const {
-    g[0] = t[0] - lower;
-    return true;
-  }
-};
-struct PullScalar {
-  double target = 0.0;
+// t - c: a lower bound (as g >= 0) or a pull towards c (as a cost).
+struct Minus {
+  double c = 0.0;
   static constexpr int kOutputSize = 1;
   using Blocks = cmc::BlockSizes<1>;
   template <class T>
   bool operator()(const Vector<1, T>& t, Vector<1, T>& r) const {
-    r[0] = t[0] - target;
-    return true;
-  }
-};
-// r = 3 (p_x + 2) / t: the kinked pull's smooth counterpart.
-struct SmoothPull {
-  static constexpr int kOutputSize = 1;
-  using Blocks = cmc::BlockSizes<2, 1>;
-  template <class T>
-  bool operator()(const Vector<2, T>& p, const Vector<1, T>& t, Vector<1, T>& r) const {
-    r[0] = 3.0 * (p[0] + 2.0) / t[0];
+    r[0] = t[0] - c;
     return true;
   }
 };
 
-// Eight points p_i on unit circles, each pulled towards q_i (sigma 3) and by Scaled over
+// Eight points p_i on unit circles, each pulled towards q_i (sigma 3) and by ScaledPull over
 // (p_i, t); t >= 0.1 starts at t0 and is pulled towards t_target (sigma 0.1).
 constexpr int kCircles = 8;
 struct Circles {
@@ -448,18 +430,17 @@ struct Circles {
   std::vector<cmc::Variable<2>> p;
   std::vector<Vector<2>> q;
 };
-template <class Scaled>
-void BuildCircles(double t0, double t_target, Circles* c) {
+void BuildCircles(bool kinked, double t0, double t_target, Circles* c) {
   const double kPi = std::acos(-1.0);
   c->t = c->problem.AddVariable<1>(Vector<1>(t0));
-  REQUIRE(c->problem.AddInequality(AtLeast{0.1}, c->t).ok());
-  REQUIRE(c->problem.AddCost(PullScalar{t_target}, 0.1, c->t).ok());
+  REQUIRE(c->problem.AddInequality(Minus{0.1}, c->t).ok());
+  REQUIRE(c->problem.AddCost(Minus{t_target}, 0.1, c->t).ok());
   for (int i = 0; i < kCircles; ++i) {
     const double a = 2.0 * kPi * i / kCircles;
     c->q.emplace_back(2.0 * std::cos(a), 2.0 * std::sin(a));
     c->p.push_back(c->problem.AddVariable<2>(Vector<2>(std::cos(a + 2.0), std::sin(a + 2.0))));
     REQUIRE(c->problem.AddEquality(OnCircle{}, c->p.back()).ok());
-    REQUIRE(c->problem.AddCost(Scaled{}, 1.0, c->p.back(), c->t).ok());
+    REQUIRE(c->problem.AddCost(ScaledPull{kinked}, 1.0, c->p.back(), c->t).ok());
     REQUIRE(c->problem.AddCost(Pull{c->q.back()}, 3.0, c->p.back()).ok());
   }
   REQUIRE(c->problem.Finalize());
@@ -473,9 +454,8 @@ TEST_CASE("sparse LM: a kink of the cost does not stop the other blocks", "[spar
   // with |p_i| = 1, t >= 0.1, s(t) = max(1 / t, 1). Along t, f rises right of t = 1 (slope 50)
   // and falls left of it (slope 50 - sum_i a_i^2 < 0, a_i = 3 (p_ix + 2) >= 3, 8 points), so
   // every minimizer has t = 1, at the kink, with each p_i stationary on its circle for s = 1.
-  // (BuildCircles with KinkedPull, from t = 2, pulled towards 0.5.)
   Circles c;
-  BuildCircles<KinkedPull>(2.0, 0.5, &c);
+  BuildCircles(true, 2.0, 0.5, &c);  // from t = 2, pulled towards 0.5
   const cmc::Problem& problem = c.problem;
   const cmc::Variable<1>& t = c.t;
   // The largest tangential gradient of f over the circles at x, with s(t) at x.
@@ -533,7 +513,7 @@ TEST_CASE("sparse LM: on a smooth cost the kink damping changes nothing", "[spar
   // are quadratic and no block may be marked. The solves with and without kink damping are
   // then the same to the last bit.
   Circles c;
-  BuildCircles<SmoothPull>(0.15, 3.0, &c);
+  BuildCircles(false, 0.15, 3.0, &c);
   std::vector<Eigen::VectorXd> xs;
   std::vector<cmc::Summary> ss;
   for (bool kink_damping : {true, false}) {

@@ -59,7 +59,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <functional>
 #include <limits>
 #include <map>
 #include <memory>
@@ -470,23 +469,29 @@ class SparseSubproblem {
       const double share =
           0.5 * w * (costs_y_.Residual(k).squaredNorm() - kink_lin_.squaredNorm());
       if (share > 0.0) {
-        kink_share_.emplace_back(share, k);
+        // With cost k's own linearization error, all its variables moved.
+        kink_share_.push_back({share, k, (costs_y_.Residual(k) - kink_lin_).norm()});
         total += share;
       }
     }
     if (!(total > 0.0)) return false;
-    std::sort(kink_share_.begin(), kink_share_.end(), std::greater<>());
+    std::sort(kink_share_.begin(), kink_share_.end(),
+              [](const KinkShare& a, const KinkShare& b) {
+                return a.share != b.share ? a.share > b.share : a.cost > b.cost;
+              });
     z_ = *x_;
     std::vector<int> marked;
     double covered = 0.0, explained = 0.0;
     for (std::size_t s = 0; s < kink_share_.size() && s < kMaxKinkCosts && covered < 0.9 * total;
          ++s) {
-      covered += kink_share_[s].first;
-      const int k = kink_share_[s].second;
+      covered += kink_share_[s].share;
+      const int k = kink_share_[s].cost;
+      const double error = kink_share_[s].error;
       const int id = problem_.costs()[At(k)].factor;
       const FactorInfo& info = problem_.factor(id);
-      LinearizedResidual(k, &kink_lin_);
-      const double error = (costs_y_.Residual(k) - kink_lin_).norm();  // cost k's, all moved
+      // Errors at the residuals' round-off have no shape to test.
+      const double noise = 64.0 * std::numeric_limits<double>::epsilon() *
+                           (costs_.Residual(k).norm() + costs_y_.Residual(k).norm());
       bool any = false;
       for (std::size_t j = 0; j < info.variables.size(); ++j) {
         const int v = info.variables[j];
@@ -505,9 +510,6 @@ class SparseSubproblem {
           kink_out_ -= costs_.Residual(k);
           kink_out_.noalias() -= t * (J * (y_ - *x_).segment(o, m));
           const double e = kink_out_.norm();
-          // Errors at the residuals' round-off have no shape to test.
-          const double noise = 64.0 * std::numeric_limits<double>::epsilon() *
-                               (costs_.Residual(k).norm() + costs_y_.Residual(k).norm());
           kink = h == 0 ? e > kKinkShare * error && e > noise : e >= kKinkRatio * previous;
           previous = e;
         }
@@ -517,7 +519,7 @@ class SparseSubproblem {
         marked.push_back(c >= 0 ? c : free_block_[At(v)]);
         any = true;
       }
-      if (any) explained += kink_share_[s].first;
+      if (any) explained += kink_share_[s].share;
     }
     if (!(explained >= 0.25 * shortfall)) return false;
     std::sort(marked.begin(), marked.end());
@@ -934,7 +936,12 @@ class SparseSubproblem {
   std::vector<double> kink_weight_;  // per tangent block: its damping is lambda times this
   double kink_lambda_ = 0.0;  // the lambda of the last DampKinks call, and its retries
   int kink_retries_ = 0;
-  std::vector<std::pair<double, int>> kink_share_;  // DampKinks' scratch
+  struct KinkShare {
+    double share;  // cost's share of the model error
+    int cost;
+    double error;  // |r(y) - r(x) - J (y - x)| of the cost
+  };
+  std::vector<KinkShare> kink_share_;  // DampKinks' scratch
   Eigen::VectorXd z_, kink_out_, kink_lin_;
 };
 
