@@ -971,6 +971,104 @@ TEST_CASE("sparse retraction: the orthographic retraction moves along the start'
   CHECK(second_order >= 2);
 }
 
+// How far y is from the graph retraction of z = x + v at the frame f of x, in the tangent
+// metric W (identity when null): the residual of W B_N^-1 (y - z)_N = T_A^T lambda (B_N: the
+// basis' rows at the split's non-basic variables, T = J_g(x) B, A: the rows active at y) by
+// least squares, and the most negative lambda, both relative to 1 + |W B_N^-1 (y - z)_N|.
+std::pair<double, double> GraphOptimality(const cmc::Problem& problem,
+                                          const cmc::sparse::ComponentFrame& f,
+                                          const Eigen::VectorXd& y, const Eigen::VectorXd& z,
+                                          const Eigen::MatrixXd* W) {
+  cmc::ComponentEvaluation at_y;
+  REQUIRE(problem.EvaluateComponentLocal(0, y, &at_y, false) == cmc::EvalStatus::kOk);
+  const std::vector<int>& nb = f.reduction.nonbasic();
+  const Eigen::Index n = f.basis.cols();
+  REQUIRE(static_cast<Eigen::Index>(nb.size()) == n);
+  Eigen::MatrixXd BN(n, n);
+  Eigen::VectorXd rN(n);
+  for (Eigen::Index t = 0; t < n; ++t) {
+    BN.row(t) = f.basis.row(nb[static_cast<std::size_t>(t)]);
+    rN[t] = y[nb[static_cast<std::size_t>(t)]] - z[nb[static_cast<std::size_t>(t)]];
+  }
+  Eigen::VectorXd a = BN.fullPivLu().solve(rN);
+  if (W != nullptr) a = *W * a;
+  std::vector<int> active;
+  for (Eigen::Index i = 0; i < at_y.g.size(); ++i)
+    if (std::abs(at_y.g[i]) <= 1e-9) active.push_back(static_cast<int>(i));
+  const double scale = 1.0 + a.norm();
+  if (active.empty()) return {a.norm() / scale, 0.0};
+  Eigen::MatrixXd TA(n, static_cast<Eigen::Index>(active.size()));
+  for (std::size_t j = 0; j < active.size(); ++j)
+    TA.col(static_cast<Eigen::Index>(j)) = f.tangent_rows.row(active[j]).transpose();
+  const Eigen::VectorXd lambda = TA.colPivHouseholderQr().solve(a);
+  return {(TA * lambda - a).norm() / scale, lambda.minCoeff() / scale};
+}
+
+TEST_CASE("sparse retraction: the graph retraction keeps the non-basic variables") {
+  cmc::Problem problem;
+  BuildThreePoints(&problem);
+  std::mt19937 rng(35);
+  const cmc::Tolerances tol;
+  cmc::sparse::ComponentProjection::Options o;
+  o.graph = true;
+  const cmc::sparse::ComponentProjection graph(o);
+  cmc::sparse::ComponentProjection::Workspace ws;
+  int certified = 0, bound = 0, first_order = 0;
+  for (const DenseM::Point& x : DenseFeasiblePoints(16, rng)) {
+    cmc::sparse::ComponentFrame f;
+    REQUIRE(cmc::IsUsable(cmc::sparse::Linearize(problem, 0, x, tol, &f)));
+    const Eigen::Index n = f.basis.cols();
+    // A tangent metric with a condition number of about 100.
+    const Eigen::MatrixXd M = RandomVector(static_cast<int>(n * n), rng).reshaped(n, n);
+    const Eigen::MatrixXd W = M * M.transpose() + 0.05 * M.squaredNorm() * Eigen::MatrixXd::Identity(n, n);
+    const Eigen::LLT<Eigen::MatrixXd> llt(W);
+    for (int trial = 0; trial < 8; ++trial) {
+      const Eigen::VectorXd v = cmc::sparse::ToAmbient(
+          f, RandomVector(static_cast<int>(n), rng, trial < 4 ? 0.05 : 0.25));
+      const bool metric = trial % 2 == 1;
+      INFO("x = " << x.transpose() << "\nv = " << v.transpose() << "\nmetric " << metric);
+      Eigen::VectorXd y;
+      const cmc::RetractionResult r =
+          graph.Retract(problem, f, v, &y, &ws, metric ? &llt : nullptr);
+      INFO(cmc::ToString(r.status) << " in " << r.iterations);
+      REQUIRE(r.ok());
+      CHECK(problem.MaxViolationLocal(0, y) <= tol.feasibility);
+      if (!r.exact()) continue;
+      // Where the chord does not settle, Retract falls back on the metric projection.
+      const auto [residual, lambda_min] = GraphOptimality(problem, f, y, x + v, metric ? &W : nullptr);
+      if (residual <= 1e-9 && lambda_min >= -1e-9) {
+        ++certified;
+        cmc::ComponentEvaluation at_y;
+        REQUIRE(problem.EvaluateComponentLocal(0, y, &at_y, false) == cmc::EvalStatus::kOk);
+        if ((at_y.g.array().abs() <= 1e-9).any()) ++bound;
+      } else {
+        CHECK(ProjectionOptimality(problem, 0, y, x + v) <= 1e-9);
+      }
+    }
+    // A first-order retraction: with no active row, y - x - v is O(t^2) (halving t divides it
+    // by about 4), and it lies on the basic variables only.
+    if (!f.active.empty()) continue;
+    const Eigen::VectorXd v = cmc::sparse::ToAmbient(f, RandomVector(static_cast<int>(n), rng)).normalized();
+    double gap[2], off_basic = 0.0;
+    for (int k = 0; k < 2; ++k) {
+      const double t = k == 0 ? 0.1 : 0.05;
+      Eigen::VectorXd y;
+      REQUIRE(graph.Retract(problem, f, t * v, &y, &ws).exact());
+      gap[k] = (y - x - t * v).norm();
+      for (int j : f.reduction.nonbasic()) off_basic = std::max(off_basic, std::abs((y - x - t * v)[j]));
+    }
+    INFO("gap at t = 0.1: " << gap[0] << ", at 0.05: " << gap[1]);
+    CHECK(gap[1] <= 0.3 * gap[0] + 1e-13);
+    CHECK(gap[1] >= 0.2 * gap[0]);
+    CHECK(off_basic <= 1e-12);
+    ++first_order;
+  }
+  INFO("certified " << certified << ", with a row at its bound " << bound);
+  CHECK(certified >= 100);
+  CHECK(bound >= 10);
+  CHECK(first_order >= 2);
+}
+
 TEST_CASE("sparse retraction: lands on the set and agrees with the dense NewtonProjection") {
   cmc::Problem problem;
   BuildThreePoints(&problem);

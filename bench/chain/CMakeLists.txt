@@ -22,12 +22,11 @@ if(CMC_BUILD_TESTS)
   add_test(NAME chain_trajectory_ipopt
     COMMAND chain_trajectory --links 5 --knots 10 --solver ipopt
             --json ${CMAKE_CURRENT_BINARY_DIR}/chain_5_10.json)
-  # cmc's sparse LM on the smallest chain it converges on today (2 links, 3 knots: 478
-  # iterations, 0.07 s, the cost IPOPT reaches); exit code 0 only at CONVERGENCE. The pass
-  # expression also asks every iterate to be feasible below 1e-9.
+  # cmc's sparse LM on the same chain (399 iterations, 0.4 s on 2026-12-24); exit code 0 only
+  # at CONVERGENCE. The pass expression also asks every iterate to be feasible below 1e-9.
   add_test(NAME chain_trajectory_cmc
-    COMMAND chain_trajectory --links 2 --knots 3 --solver cmc
-            --json ${CMAKE_CURRENT_BINARY_DIR}/chain_2_3.json)
+    COMMAND chain_trajectory --links 5 --knots 10 --solver cmc
+            --json ${CMAKE_CURRENT_BINARY_DIR}/chain_5_10_cmc.json)
   set_tests_properties(chain_trajectory_cmc PROPERTIES
     PASS_REGULAR_EXPRESSION "cmc: CONVERGENCE.*max iterate violation [0-9.]+e-(1[0-9]|[2-9][0-9])")
 endif()

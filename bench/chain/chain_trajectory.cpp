@@ -39,8 +39,9 @@ namespace {
 struct Args {
   int links = 5, knots = 10, threads = 1;
   std::string solver = "ipopt", json;
-  int print_level = 0, max_iter = 3000, curvature = 1, scaling = 1, step_qp_iterations = -1;
+  int print_level = 0, max_iter = 3000, curvature = -1, scaling = 1, step_qp_iterations = -1;
   int kink_damping = -1;  // -1: each method's own (cmc on, the baselines' reference LM off)
+  int graph = -1, metric = -1, soc = -1;  // -1: each method's own (cmc on, the baselines off)
   double max_cpu_time = 3600.0;
 };
 
@@ -74,9 +75,12 @@ bool SolveIpopt(const chain::Chain& c, const Args& a, ResultRow* row, std::strin
 // The inner LM's settings from the command line (cmc's own LM and the baselines' rounds).
 void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->num_threads = a.threads;
-  lm->options.constraint_curvature = a.curvature == 1;
+  if (a.curvature >= 0) lm->options.constraint_curvature = a.curvature == 1;
   lm->jacobi_scaling = a.scaling == 1;
   if (a.kink_damping >= 0) lm->kink_damping = a.kink_damping == 1;
+  if (a.graph >= 0) lm->retraction.mutable_options().graph = a.graph == 1;
+  if (a.metric >= 0) lm->model_metric = a.metric == 1;
+  if (a.soc >= 0) lm->second_order_correction = a.soc == 1;
   if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
   lm->options.max_solver_time_in_seconds = a.max_cpu_time;
 }
@@ -95,6 +99,7 @@ bool SolveSparse(const char* name, const Solver& solver, const chain::Chain& c, 
 // cmc's sparse trust-region LM (cmc/sparse/levenberg_marquardt.hpp).
 bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
   cmc::sparse::LevenbergMarquardt lm;
+  lm.options.constraint_curvature = false;  // cmc's model here (see Usage)
   Configure(a, &lm);
   lm.options.max_iterations = a.max_iter;
   return SolveSparse("cmc", lm, c, a, row);
@@ -136,14 +141,20 @@ void Usage() {
                "[--solver ipopt|cmc|penalty|augl|sqp|cmopt] "
                "[--threads T] [--json FILE] [--print-level N] [--max-iter N] "
                "[--max-cpu-time S] [--curvature 0|1] [--scaling 0|1] [--step-qp-iterations N]\n"
-               "[--kink-damping 0|1]\n"
+               "[--kink-damping 0|1] [--graph 0|1] [--metric 0|1] [--soc 0|1]\n"
                "  --max-iter: cmc's LM only (the baselines keep the reference's round caps)\n"
                "  --curvature, --scaling, --step-qp-iterations: cmc's LM and the baselines' rounds\n"
                "    (not sqp, whose steps have no constraints)\n"
-               "  --curvature: the constraints' curvature in the model (default 1)\n"
+               "  --curvature: the constraints' curvature in the model (default: 0 for cmc,\n"
+               "    the Gauss-Newton model, which converges here with the graph retraction; 1 for\n"
+               "    the baselines' rounds)\n"
                "  --scaling: Jacobi scaling of the variables (default 1)\n"
                "  --kink-damping: more damping only on the blocks at a kink of the cost\n"
                "    after a rejected step (default: 1 for cmc, 0 for the baselines)\n"
+               "  --graph: the graph retraction (non-basic variables keep their step)\n"
+               "  --metric: inequalities restored in the model's metric by the retraction\n"
+               "  --soc: the second-order correction of a rejected step\n"
+               "    (defaults: 1 for cmc, 0 for the baselines)\n"
                "  --step-qp-iterations: the step QP's active-set iterations per step\n"
                "    (default 20; 0: the QP's own cap, 3 (rows + variables) + 10)\n");
 }
@@ -173,6 +184,9 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--print-level") ok = integer(&a->print_level);
     else if (k == "--max-iter") ok = integer(&a->max_iter);
     else if (k == "--curvature") ok = integer(&a->curvature) && a->curvature <= 1;
+    else if (k == "--soc") ok = integer(&a->soc) && a->soc <= 1;
+    else if (k == "--metric") ok = integer(&a->metric) && a->metric <= 1;
+    else if (k == "--graph") ok = integer(&a->graph) && a->graph <= 1;
     else if (k == "--kink-damping") ok = integer(&a->kink_damping) && a->kink_damping <= 1;
     else if (k == "--scaling") ok = integer(&a->scaling) && a->scaling >= 0 && a->scaling <= 1;
     else if (k == "--step-qp-iterations")

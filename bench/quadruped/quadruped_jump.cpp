@@ -41,7 +41,8 @@ struct Args {
   int threads = 1, print_level = 0, max_iter = 1000, curvature = 0, step_qp_iterations = -1;
   int kink_damping = -1;  // -1: each method's own (cmc on, the baselines' reference LM off)
   double max_cpu_time = 3600.0, function_tolerance = 0.0;
-  std::string retraction = "orthographic", stop = "stationarity";
+  std::string retraction, stop = "stationarity";  // retraction "": each method's own
+  int metric = -1, soc = -1;                       // -1: each method's own
   std::array<int, 4> steps{{20, 10, 20, 20}};
 };
 
@@ -128,7 +129,12 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->num_threads = a.threads;
   lm->options.constraint_curvature = a.curvature == 1;
   lm->options.max_solver_time_in_seconds = a.max_cpu_time;
-  lm->retraction.mutable_options().orthographic = a.retraction == "orthographic";
+  if (!a.retraction.empty()) {
+    lm->retraction.mutable_options().orthographic = a.retraction != "metric";
+    lm->retraction.mutable_options().graph = a.retraction == "graph";
+  }
+  if (a.metric >= 0) lm->model_metric = a.metric == 1;
+  if (a.soc >= 0) lm->second_order_correction = a.soc == 1;
   if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
   if (a.kink_damping >= 0) lm->kink_damping = a.kink_damping == 1;
 }
@@ -140,7 +146,13 @@ bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, Re
   const bool reference = a.stop == "reference";
   cmc::sparse::LevenbergMarquardt lm =
       reference ? cmc::sparse::internal::InnerLm(100) : cmc::sparse::LevenbergMarquardt{};
-  lm.kink_damping = true;  // cmc's own; the reference's stop only takes the reference's rule
+  if (reference) {  // cmc's own LM; the reference's stop only takes the reference's rule
+    const cmc::sparse::LevenbergMarquardt own;
+    lm.kink_damping = own.kink_damping;
+    lm.retraction = own.retraction;
+    lm.model_metric = own.model_metric;
+    lm.second_order_correction = own.second_order_correction;
+  }
   Configure(a, &lm);
   if (!reference) lm.options.max_iterations = a.max_iter;
   if (!reference || a.function_tolerance > 0.0)
@@ -181,7 +193,8 @@ void Usage() {
                "                      [--max-iter N] [--max-cpu-time S] [--steps S0,S1,S2,S3]\n"
                "                      [--curvature 0|1] [--kink-damping 0|1]\n"
                "                      [--guess feasible|nearest] [--urdf FILE]\n"
-               "                      [--retraction orthographic|metric] [--function-tolerance F]\n"
+               "                      [--retraction graph|orthographic|metric] [--function-tolerance F]\n"
+               "                      [--metric 0|1] [--soc 0|1]\n"
                "                      [--stop stationarity|reference] [--step-qp-iterations N]\n"
                "  --guess: each knot's first feasible iterate (default) or its nearest feasible\n"
                "    point\n"
@@ -190,8 +203,12 @@ void Usage() {
                "  --kink-damping: more damping only on the blocks of variables at a kink of\n"
                "    the cost after a rejected step (default: 1 for cmc, 0 for the baselines,\n"
                "    whose reference LM raises the whole model's damping)\n"
-               "  --retraction: Retract's orthographic start (default) or the metric\n"
-               "    projection always (cmc and the baselines on its LM)\n"
+               "  --retraction: Retract's graph start (cmc's default: the correction on the\n"
+               "    basic variables), its orthographic start (the baselines' default) or the\n"
+               "    metric projection always (cmc and the baselines on its LM)\n"
+               "  --metric, --soc: binding inequalities restored in the model's metric, and\n"
+               "    the second-order correction of a rejected step (default: 1 for cmc, 0 for\n"
+               "    the baselines)\n"
                "  --function-tolerance: cmc stops when a step lowers the cost by at most F\n"
                "    times the cost (default 0: off; the reference's rule is 1e-5)\n"
                "  --max-iter: cmc's LM and IPOPT (the baselines keep the reference's caps)\n"
@@ -225,7 +242,10 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--urdf") a->urdf = v;
     else if (k == "--guess") a->guess = v, ok = a->guess == "feasible" || a->guess == "nearest";
     else if (k == "--retraction")
-      a->retraction = v, ok = a->retraction == "orthographic" || a->retraction == "metric";
+      a->retraction = v, ok = a->retraction == "graph" || a->retraction == "orthographic" ||
+                               a->retraction == "metric";
+    else if (k == "--metric") ok = integer(&a->metric) && a->metric <= 1;
+    else if (k == "--soc") ok = integer(&a->soc) && a->soc <= 1;
     else if (k == "--step-qp-iterations")
       ok = integer(&a->step_qp_iterations);
     else if (k == "--stop")

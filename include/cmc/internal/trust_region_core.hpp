@@ -156,6 +156,9 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
 //   bool DampKinks(lambda, shortfall)  after a measured rejection: more damping where the cost
 //                                      is not differentiable along the step (true: retry at
 //                                      the same lambda)
+//   bool SecondOrderCorrection(lambda) after a measured rejection, before DampKinks: the step
+//                                      QP's bounds shifted by the constraints' drift at the
+//                                      trial (true: retry at the same lambda, once per lambda)
 //   void Accept()                      x = y (the next Linearize is at y)
 //   double point_norm(); const P& point()
 template <class Sub, class... Callbacks>
@@ -266,6 +269,9 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
       ++summary->rejected_steps;
       // A step refuted by a kink of the cost: the Subproblem damps the blocks at the kink
       // and the step is tried again at the same lambda.
+      if (r.ok() && std::isfinite(f_new) && !unmeasured &&
+          sub->SecondOrderCorrection(lambda))
+        continue;
       if (r.ok() && std::isfinite(f_new) && !unmeasured &&
           sub->DampKinks(lambda, predicted - actual))
         continue;
@@ -413,6 +419,7 @@ class DenseSubproblem {
   double step_norm() const { return (y_ - *x_).norm(); }
   // A dense tangent basis mixes every variable into every coordinate: no block to damp.
   bool DampKinks(double, double) { return false; }
+  bool SecondOrderCorrection(double) { return false; }
   void Accept() { *x_ = y_; }
 
  private:

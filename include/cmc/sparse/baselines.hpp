@@ -171,13 +171,16 @@ auto SolveWith(const LevenbergMarquardt& lm, Callbacks&... callbacks) {
 // The reference's LM (GTSAM's, default parameters): it counts accepted steps only, it stops
 // after an accepted step that lowers the cost by at most 1e-5 of it (GTSAM's default relative
 // error tolerance), and a rejected step raises the damping of the whole model (no
-// kink_damping).
+// kink_damping). Its retraction is the orthographic one, with no second-order correction.
 inline LevenbergMarquardt InnerLm(int max_iterations) {
   LevenbergMarquardt lm;
   lm.options.max_iterations = max_iterations;
   lm.options.count_rejected_steps = false;
   lm.options.function_tolerance = 1e-5;
   lm.kink_damping = false;
+  lm.retraction.mutable_options().graph = false;  // the orthographic retraction
+  lm.model_metric = false;
+  lm.second_order_correction = false;
   return lm;
 }
 
@@ -402,6 +405,7 @@ class MeritSubproblem {
   void Accept() { inner_.Accept(); }
   // The merit's rejections keep the reference's rule (more damping on the whole model).
   bool DampKinks(double, double) { return false; }
+  bool SecondOrderCorrection(double) { return false; }
   int tangent_size() const { return inner_.tangent_size(); }
 
  private:

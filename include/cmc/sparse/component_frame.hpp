@@ -346,9 +346,11 @@ inline QpInfo ProjectOntoCone(ComponentFrame* f, const Eigen::Ref<const Eigen::V
 /// nu = argmin |J_h^T nu - w|, w = grad - J_g(active)^T mu with mu = f->cone_multipliers (call
 /// after ProjectOntoCone of -B^T grad): the least-squares equality multipliers. The range part
 /// of w is w - B B^T w exactly, and J_B^T nu = (that)_B solves J_h^T nu = it.
+/// basic = true: nu = J_B^-T w_B instead, the multipliers that go with the graph retraction
+/// (its correction lies on the basic variables); both agree at a KKT point.
 inline void EstimateEqualityMultipliers(const ComponentFrame& f,
                                         const Eigen::Ref<const Eigen::VectorXd>& grad,
-                                        Eigen::VectorXd* nu) {
+                                        Eigen::VectorXd* nu, bool basic = false) {
   Eigen::VectorXd w = grad;
   for (std::size_t k = 0; k < f.active.size() &&
                           static_cast<Eigen::Index>(k) < f.cone_multipliers.size();
@@ -358,7 +360,7 @@ inline void EstimateEqualityMultipliers(const ComponentFrame& f,
     nu->setZero(f.eval.h.size());
     return;
   }
-  w -= f.basis * (f.basis.transpose() * w);
+  if (!basic) w -= f.basis * (f.basis.transpose() * w);
   f.reduction.SolveTransposeBasic(w, nu);
 }
 

@@ -49,6 +49,20 @@
 // time 6.4x (docs/sparse.md).
 // Options::orthographic = false: the metric projection always. Project is always metric.
 //
+// Options::graph: the same chord with the split's coordinates instead of the normal space,
+//   h(w) = 0,  g(w) >= 0,  W B_N^-1 (w - z)_N = T_A^T lambda,  lambda >= 0 (g_A(w) = 0),
+// (B_N: the basis' rows at the non-basic variables, T = J_g(y) B, W a tangent metric, I when
+// Retract is given none): each chord step restores h on the basic variables alone (J_B^-1, the
+// split's own solve), so where no inequality binds the non-basic variables land exactly on
+// (y + v)_N, and an inequality the step would cross is restored along W^-1 T_A^T. It is a
+// first-order retraction (y - (y + v) = O(|v|^2) on the basic variables), not a second-order
+// one: a driver whose model has the constraints' curvature needs the matching multipliers,
+// J_B^-T (grad f)_B (EstimateEqualityMultipliers with basic = true), as the sparse LM uses.
+// A cost that reads only non-basic variables is exactly as linear along it as in them; the
+// sparse LM picks this retraction for that reason (cmc/sparse/levenberg_marquardt.hpp). Its
+// domain is smaller (a non-basic step that the basic variables cannot absorb has no graph
+// point): where its chord does not settle, Retract computes the metric projection.
+//
 // The iterates' frames use one Cholesky-QR pass and skip the |J_h B| check (FrameOptions):
 // only span(B) decides the fixed point, and feasibility is certified on h and g themselves.
 //
@@ -81,6 +95,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <Eigen/Eigenvalues>
+#include <Eigen/LU>
 #include <Eigen/QR>
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
@@ -133,6 +148,10 @@ class ComponentProjection {
     // the header), the metric projection only where that does not settle. false: the metric
     // projection always (eq. 12 as written).
     bool orthographic = true;
+    // With orthographic: the chord moves only the split's basic variables to restore h = 0
+    // (the graph retraction of the split, see the header), and the non-basic ones land on
+    // y + v unless an inequality binds. false: along the normal cone at y.
+    bool graph = false;
     FrameOptions frame;                // the split's pivoting
   };
 
@@ -169,6 +188,9 @@ class ComponentProjection {
     Eigen::SparseMatrix<double, Eigen::RowMajor> J_V;
     Eigen::VectorXd c_V;
     Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt;
+    Eigen::MatrixXd basis_n;                  // graph chord: B's non-basic rows
+    Eigen::PartialPivLU<Eigen::MatrixXd> lu_n;  // and their LU
+    Eigen::VectorXd r_n;
   };
 
   ComponentProjection() = default;
@@ -196,9 +218,14 @@ class ComponentProjection {
 
   /// y = R(v) = the projection of at.y + v, starting at the frame's point (its Jacobians and
   /// split are reused). v: a step over the component's point (tangent or not).
+  /// tangent_metric (optional): the Cholesky factor of an SPD metric W on the frame's tangent
+  /// coordinates, in which the orthographic and graph retractions restore inequalities that
+  /// the step crosses (min (u - u_0)^T W (u - u_0) instead of |u - u_0|^2); the metric
+  /// projection ignores it.
   RetractionResult Retract(const Problem& problem, const ComponentFrame& at,
                            const Eigen::Ref<const Eigen::VectorXd>& v, Eigen::VectorXd* y,
-                           Workspace* ws = nullptr) const {
+                           Workspace* ws = nullptr,
+                           const Eigen::LLT<Eigen::MatrixXd>* tangent_metric = nullptr) const {
     RetractionResult bad;
     bad.status = RetractionStatus::kEvaluationFailed;
     bad.violation = std::numeric_limits<double>::infinity();
@@ -211,7 +238,7 @@ class ComponentProjection {
     Workspace* w = ws != nullptr ? ws : &local;
     if (usable && options_.orthographic && at.status != FrameStatus::kEqualityRankDeficient) {
       RetractionResult r;
-      if (Orthographic(problem, at, z, y, w, &r)) return r;
+      if (Orthographic(problem, at, z, y, w, &r, tangent_metric, options_.graph)) return r;
     }
     return Solve(problem, at.component, z, at.y, usable ? &at : nullptr,
                  options_.max_iterations, y, w);
@@ -264,12 +291,28 @@ class ComponentProjection {
   // Solve, the start's in Orthographic) and the constraint values h, g at w: the normal step
   // d_p (min-norm solution of J_h d = -h), r = z - w, w0 = B^T r and the QP's right-hand
   // sides b_all = -g - J_g d_p.
+  // graph: d_p = J_B^-1 (-h) on the basic variables only, and w0 the tangent step that puts
+  // the non-basic variables at z's (B_N w0 = (z - w)_N, B_N the basis' non-basic rows, LU in
+  // ws->lu_n).
   static void LinearizedProjection(const ComponentFrame& F, const Eigen::VectorXd& h,
                                    const Eigen::VectorXd& g, const Eigen::VectorXd& w,
-                                   const Eigen::VectorXd& z, Workspace* ws) {
-    NormalStep(F, h, &ws->d_p, ws);
+                                   const Eigen::VectorXd& z, Workspace* ws, bool graph = false) {
     ws->r = z - w;
-    ws->w0.noalias() = F.basis.transpose() * ws->r;
+    if (graph) {
+      if (h.size() == 0) {
+        ws->d_p.setZero(F.y.size());
+      } else {
+        F.reduction.SolveBasic(-h, &ws->d_p);
+      }
+      const std::vector<int>& nb = F.reduction.nonbasic();
+      ws->r_n.resize(static_cast<Eigen::Index>(nb.size()));
+      for (std::size_t t = 0; t < nb.size(); ++t)
+        ws->r_n[static_cast<Eigen::Index>(t)] = ws->r[nb[t]];
+      ws->w0 = ws->lu_n.solve(ws->r_n);
+    } else {
+      NormalStep(F, h, &ws->d_p, ws);
+      ws->w0.noalias() = F.basis.transpose() * ws->r;
+    }
     if (g.size() > 0) {
       ws->b_all = -g;
       ws->b_all.noalias() -= F.eval.J_g_x * ws->d_p;
@@ -296,24 +339,46 @@ class ComponentProjection {
   // complementary to g(w). False (nothing written) when it did not: a failed evaluation or QP,
   // a step that contracts by less than kChordContraction, or the iteration cap.
   bool Orthographic(const Problem& problem, const ComponentFrame& F, const Eigen::VectorXd& z,
-                    Eigen::VectorXd* y_out, Workspace* ws, RetractionResult* result) const {
+                    Eigen::VectorXd* y_out, Workspace* ws, RetractionResult* result,
+                    const Eigen::LLT<Eigen::MatrixXd>* tangent_metric,
+                    bool use_graph) const {
     const Tolerances& tol = options_.tolerances;
     const int ng = static_cast<int>(F.eval.g.size());
     const Eigen::MatrixXd& B = F.basis;
     if (B.cols() == 0) return false;
+    const bool graph = use_graph && F.eval.h.size() > 0 && F.reduction.ok() &&
+                       static_cast<Eigen::Index>(F.reduction.nonbasic().size()) == B.cols();
+    if (graph) {
+      const std::vector<int>& nb = F.reduction.nonbasic();
+      ws->basis_n.resize(B.cols(), B.cols());
+      for (std::size_t t = 0; t < nb.size(); ++t)
+        ws->basis_n.row(static_cast<Eigen::Index>(t)) = B.row(nb[t]);
+      ws->lu_n.compute(ws->basis_n);
+    }
     ws->trial = F.y;  // w
     const ComponentEvaluation* at = &F.eval;
     ws->working.setConstant(ng, false);
     ws->qp_rows = &F.tangent_rows;
     ws->qp_w0 = &ws->w0;
+    // The tangent metric W = U^T U: the QP runs in s = U u, rows T U^-1, target U w0.
+    const bool metric = tangent_metric != nullptr && ng > 0 &&
+                        tangent_metric->rows() == B.cols();
+    if (metric) {
+      ws->rows_s = F.tangent_rows;
+      tangent_metric->matrixU().solveInPlace<Eigen::OnTheRight>(ws->rows_s);
+      ws->qp_rows = &ws->rows_s;
+      ws->qp_w0 = &ws->w0_s;
+    }
     double previous = std::numeric_limits<double>::infinity();
     for (int it = 0; it < kMaxChordIterations; ++it) {
       ++ws->iterations_total;
       const double viol = internal::Violation(at->h, at->g);
-      LinearizedProjection(F, at->h, at->g, ws->trial, z, ws);
+      LinearizedProjection(F, at->h, at->g, ws->trial, z, ws, graph);
+      if (metric) ws->w0_s.noalias() = tangent_metric->matrixU() * ws->w0;
       bool any_dropped = false;
       if (SolveStepQp(tol, /*keep_all=*/true, &F, ws, &any_dropped) != QpStatus::kSolved)
         return false;
+      if (metric) tangent_metric->matrixU().solveInPlace(ws->u);
       ws->d = ws->d_p;
       ws->d.noalias() += B * ws->u;
       const double dnorm = ws->d.norm();

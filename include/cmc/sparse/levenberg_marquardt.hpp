@@ -21,8 +21,27 @@
 //  - step: argmin d.theta + 0.5 theta^T (A + lambda I) theta s.t. each component's inequality
 //    rows in its tangent coordinates (active ones: the cone; inactive ones: linearized), solved
 //    exactly by cmc/sparse/step_qp.hpp;
-//  - retraction: each component's metric projection (cmc/sparse/component_projection.hpp);
-//    free variables move by their step.
+//  - retraction: each component's graph retraction (cmc/sparse/component_projection.hpp,
+//    Options::graph): the split's non-basic variables take their step, the basic ones restore
+//    h = 0, and an inequality the step would cross is put back on its bound in the tangent
+//    metric of the component's Gauss-Newton block (model_metric); free variables move by
+//    their step.
+//
+// Why the graph retraction. With Jacobi scaling the split picks as non-basic (tangent
+// coordinates) the variables that the stiff costs read (their scaled columns are small, so
+// the threshold pivoting passes them over): on the chain, each joint's q, qd, qdd. A stiff
+// cost on them (collocation defects with sigma 1e-3) is then exactly linear along the
+// retraction, where the orthographic retraction's normal correction moved them by O(|v|^2)
+// and every long step mispredicted by 1e6 times that. On the quadruped jump the run to
+// stationarity went from 896 in 44 s to 671 in 23 s (`quadruped_jump --solver cmc --threads 2
+// --retraction orthographic|graph --metric 0 --soc 0`, 2026-12-24); the baselines keep the
+// orthographic retraction (internal::InnerLm).
+// Second-order correction (second_order_correction): a step that slides along an active
+// inequality whose value curves on the manifold (a torque limit, as a function of q, qd, qdd)
+// is put back on the bound by a tangential correction the model does not see. After such a
+// rejected step, each row's drift at the trial shifts its bound in the step QP and the step is
+// solved once more at the same lambda (SecondOrderCorrection), when the correction is small
+// beside the step (a tenth of it).
 // With TrustRegionOptions::constraint_curvature (the default) the model also has the
 // constraints' curvature, -B_c^T (sum nu_i hess h_i + sum mu_j hess g_j) B_c, in each
 // component's diagonal block (each constraint factor's Jacobian differenced along its own
@@ -174,6 +193,18 @@ class SparseSubproblem {
     }
     f_ = costs_.cost;
     AssembleModel();
+    if (model_metric_) {  // before the curvature: the Gauss-Newton blocks
+      metric_.resize(static_cast<std::size_t>(C));
+      ParallelFor(C, threads_, [&](int c) {
+        metric_ok_[At(c)] = false;
+        if (frames_[At(c)].eval.g.size() == 0 || size_[At(c)] == 0) return;
+        Eigen::MatrixXd H = pair_values_[At(c)];
+        const double top = std::max(1e-300, H.diagonal().cwiseAbs().maxCoeff());
+        H.diagonal().array() += kMetricFloor * top;
+        metric_[At(c)].compute(H);
+        metric_ok_[At(c)] = metric_[At(c)].info() == Eigen::Success;
+      });
+    }
     if (options_.constraint_curvature) {  // the Gauss-Newton model alone (see SolveStep)
       WriteValues();
       A_gauss_newton_ = A_;
@@ -328,6 +359,7 @@ class SparseSubproblem {
   // converges in 1994 iterations to cost 0.03277, and with `--curvature 0` (A_GN alone) in 393
   // to a higher minimum, 0.04312. The first step uses A_GN.
   QpInfo SolveStep(double lambda) {
+    if (soc_applied_ && lambda != soc_lambda_) RestoreLowers();
     const bool gauss_newton = UseGaussNewton();
     const QpInfo info = SolveDamped(gauss_newton ? A_gauss_newton_ : A_, lambda);
     if (gauss_newton || info.status != QpStatus::kIndefinite) return info;
@@ -369,10 +401,13 @@ class SparseSubproblem {
         const ComponentFrame& F = frames_[At(c)];
         const Eigen::VectorXd v = ToAmbient(F, theta_.segment(offset_[At(c)], size_[At(c)]));
         Eigen::VectorXd& y = moved_[At(c)];
-        results_[At(c)] = policy_.Retract(problem_, F, v, &y, workspaces_[At(c)].get());
+        results_[At(c)] =
+            policy_.Retract(problem_, F, v, &y, workspaces_[At(c)].get(),
+                            model_metric_ && metric_ok_[At(c)] ? &metric_[At(c)] : nullptr);
         // |y_c - x_c - v_c|^2 in the problem's units, kept per component for the sum below.
         normal_c_[At(c)] = 0.0;
         if (!results_[At(c)].ok()) return;
+        if (soc_enabled_) deviation_[At(c)] = y - F.y - v;  // in F's (scaled) coordinates
         if (F.inv_scale.size() == 0) {
           normal_c_[At(c)] = (y - F.y - v).squaredNorm();
         } else {
@@ -427,6 +462,8 @@ class SparseSubproblem {
   double step_norm() const { return (y_ - *x_).norm(); }
   void Accept() {
     *x_ = y_;
+    soc_lambda_ = -1.0;  // the next Linearize sets the step QP's bounds afresh
+    soc_applied_ = false;
     for (double& w : kink_weight_) w = std::max(1.0, w / kKinkRelax);
   }
 
@@ -540,6 +577,90 @@ class SparseSubproblem {
     return raised;
   }
   void set_kink_damping(bool on) { kink_damping_ = on; }
+  // Called by the loop after a measured rejection, before DampKinks. True: the step QP's
+  // bounds are shifted, retry at the same lambda. With the graph
+  // retraction, a step that slides along an active inequality whose value curves on the
+  // manifold is put back on the bound by a tangential correction in the retraction, which the
+  // model does not see (a stiff cost on the non-basic variables turns it into a large error).
+  // A second-order correction (as in SQP: Nocedal and Wright, sec. 18.3): each inequality's
+  // drift at the trial, delta_i = g_i(y) - g_i(x) - T_i (theta + dtheta) (dtheta: the
+  // retraction's tangential correction), shifts its row of the step QP, T_i theta >= -g_i - delta_i,
+  // and the step is solved again at the same lambda, once per lambda.
+  bool SecondOrderCorrection(double lambda) {
+    if (!soc_enabled_ || !policy_.options().graph) return false;
+    if (lambda == soc_lambda_) {
+      RestoreLowers();
+      return false;
+    }
+    soc_lambda_ = lambda;
+    const int C = problem_.num_components();
+    ParallelFor(C, threads_, [&](int c) {
+      soc_bound_[At(c)] = 0;
+      const ComponentFrame& F = frames_[At(c)];
+      const int ng = static_cast<int>(F.eval.g.size()), n = size_[At(c)];
+      const std::vector<int>& nb = F.reduction.nonbasic();
+      if (ng == 0 || n == 0 || !results_[At(c)].ok() || !F.reduction.ok() ||
+          static_cast<int>(nb.size()) != n)
+        return;
+      Eigen::MatrixXd BN(n, n);
+      Eigen::VectorXd dN(n);
+      for (int t = 0; t < n; ++t) {
+        BN.row(t) = F.basis.row(nb[At(t)]);
+        dN[t] = deviation_[At(c)][nb[At(t)]];
+      }
+      ComponentEvaluation& e = soc_eval_[At(c)];
+      if (problem_.EvaluateComponentLocal(c, moved_[At(c)], &e, false) != EvalStatus::kOk ||
+          !e.g.allFinite())
+        return;
+      const Eigen::VectorXd dtheta = BN.partialPivLu().solve(dN);
+      soc_dtheta2_[At(c)] = dtheta.squaredNorm();
+      Eigen::VectorXd delta = e.g - F.eval.g;
+      delta.noalias() -= F.tangent_rows * (theta_.segment(offset_[At(c)], n) + dtheta);
+      for (int i : F.degenerate) delta[i] = 0.0;  // rows the step QP leaves out
+      QpBlock& blk = qp_blocks_[At(c)];
+      blk.lower = -F.eval.g.cwiseMax(0.0) - delta;
+      soc_bound_[At(c)] = dN.cwiseAbs().maxCoeff() > 0.0 ? 1 : 0;
+    });
+    soc_applied_ = true;
+    bool any = false;
+    double dtheta2 = 0.0;
+    for (int c = 0; c < C; ++c) {
+      any = any || soc_bound_[At(c)] != 0;
+      if (soc_bound_[At(c)] != 0) dtheta2 += soc_dtheta2_[At(c)];
+    }
+    const double ratio = std::sqrt(dtheta2) / std::max(theta_.norm(), 1e-300);
+#ifdef CMC_TR_TRACE
+    std::fprintf(stderr, "soc |dtheta| / |theta| %.3e\n", ratio);
+#endif
+    // Only a correction that is small beside the step is second order; a large one means the
+    // step is far outside the model's range, where lambda must shorten it anyway. One at the
+    // round-off of the step (a linear row, a chord that stopped at its tolerance) carries no
+    // drift to correct: the retry would only repeat the step. (On the (5, 100) chain the
+    // ratios ran from 4.8e-7 to 3.3e-2, median 1.4e-4.)
+    if (!any || !(ratio >= kSocMinRatio && ratio <= kSocMaxRatio)) {
+      RestoreLowers();
+      return false;
+    }
+    return true;
+  }
+  void RestoreLowers() {
+    if (!soc_applied_) return;
+    for (int c = 0; c < problem_.num_components(); ++c)
+      qp_blocks_[At(c)].lower = -frames_[At(c)].eval.g.cwiseMax(0.0);
+    soc_applied_ = false;
+  }
+  void set_second_order_correction(bool on) {
+    soc_enabled_ = on;
+    const std::size_t C = static_cast<std::size_t>(problem_.num_components());
+    deviation_.resize(C);
+    soc_eval_.resize(C);
+    soc_bound_.assign(C, 0);
+    soc_dtheta2_.assign(C, 0.0);
+  }
+  void set_model_metric(bool on) {
+    model_metric_ = on;
+    metric_ok_.assign(static_cast<std::size_t>(problem_.num_components()), 0);
+  }
 
  private:
   static constexpr double kKinkRatio = 0.375;  // between a kink's 1/2 and a smooth 1/4
@@ -636,7 +757,7 @@ class SparseSubproblem {
       (*mu)[F.active[k]] = F.cone_multipliers[static_cast<Eigen::Index>(k)];
     problem_.GatherComponent(c, grad_, grad);
     if (F.inv_scale.size() != 0) grad->array() *= F.inv_scale.array();
-    EstimateEqualityMultipliers(F, *grad, nu);
+    EstimateEqualityMultipliers(F, *grad, nu, policy_.options().graph);
   }
 
   // -(d.theta + 0.5 theta^T M theta) for the current step.
@@ -933,6 +1054,17 @@ class SparseSubproblem {
   double f_ = 0.0, grad_norm_ = 0.0, scale_ = 1.0, normal_motion_ = 0.0;
   int num_active_ = 0;
   bool kink_damping_ = true;
+  bool model_metric_ = false;
+  bool soc_enabled_ = false, soc_applied_ = false;
+  double soc_lambda_ = -1.0;
+  std::vector<Eigen::VectorXd> deviation_;
+  std::vector<ComponentEvaluation> soc_eval_;
+  std::vector<char> soc_bound_;
+  std::vector<double> soc_dtheta2_;
+  static constexpr double kSocMaxRatio = 0.1, kSocMinRatio = 1e-8;
+  static constexpr double kMetricFloor = 1e-6;
+  std::vector<Eigen::LLT<Eigen::MatrixXd>> metric_;
+  std::vector<char> metric_ok_;
   std::vector<double> kink_weight_;  // per tangent block: its damping is lambda times this
   double kink_lambda_ = 0.0;  // the lambda of the last DampKinks call, and its retries
   int kink_retries_ = 0;
@@ -951,7 +1083,7 @@ class SparseSubproblem {
 class LevenbergMarquardt {
  public:
   TrustRegionOptions options;
-  ComponentProjection retraction;
+  ComponentProjection retraction = GraphRetraction();
   int num_threads = 1;  // components in parallel (1: the calling thread only)
   // Scale each variable entry by s_j = 1 + |column j of the cost Jacobian| at the feasible
   // start (Jacobi scaling, as Ceres scales its linear solves), for the whole solve: the tangent
@@ -967,6 +1099,13 @@ class LevenbergMarquardt {
   // damping of their blocks only, so the other blocks go on converging. On a smooth cost
   // only a long step far beyond a residual's quadratic range can trigger it.
   bool kink_damping = true;
+  // The retraction restores an inequality that the step would cross along the tangent metric
+  // of the component's Gauss-Newton block (plus 1e-6 of its largest diagonal entry): the
+  // correction the cost minds least. false: the Euclidean metric of the tangent coordinates.
+  bool model_metric = true;
+  // After a rejected step whose retraction had to put inequalities back on their bounds: the
+  // second-order correction (SparseSubproblem::SecondOrderCorrection), with the graph retraction.
+  bool second_order_correction = true;
   // The step QP (cmc/sparse/step_qp.hpp). Its active-set iterations are capped at 20 per step:
   // each iterate of the primal method is feasible and lowers the model, so a capped step is
   // still a descent step (the ratio test judges it), and its working set warm-starts the next
@@ -1015,12 +1154,19 @@ class LevenbergMarquardt {
     internal::SparseSubproblem sub(problem, options, policy, num_threads, x, inv_scale,
                                    step_qp);
     sub.set_kink_damping(kink_damping);
+    sub.set_model_metric(model_metric);
+    sub.set_second_order_correction(second_order_correction);
     Summary out = cmc::internal::RunTrustRegion(options, &sub, &summary, clock, callbacks...);
     out.tangent_dimension = sub.tangent_size();
     return out;
   }
 
  private:
+  static ComponentProjection GraphRetraction() {
+    ComponentProjection::Options o;
+    o.graph = true;
+    return ComponentProjection(o);
+  }
   static BlockQpOptions StepQpDefaults() {
     BlockQpOptions o;
     o.max_iterations = 20;
