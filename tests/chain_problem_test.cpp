@@ -2,7 +2,7 @@
 // of docs/chain.md, the feasibility of its initial guess, its dynamics against the closed-form
 // two-link arm, its factor Jacobians and second-order models against differences, and the rank
 // of each knot's equality Jacobian, on small chains (2 links, 3 knots); and cmc's LM solving
-// the (5, 10) chain to a stationary point (under a second).
+// the (5, 10) chain to a stationary point (two solves, about a second).
 #include <algorithm>
 #include <cmath>
 #include <random>
@@ -249,4 +249,5 @@ TEST_CASE("chain: cmc's LM reaches a stationary point of the (5, 10) chain throu
   const cmc::Summary plain = solve(false, &x_plain, &worst_plain);
   CHECK(worst_plain <= 1e-9);
   CHECK((x_plain - x).norm() > 1e-6);
+  CHECK(s.final_cost < plain.final_cost);
 }

@@ -57,7 +57,8 @@
 // (y + v)_N, and an inequality the step would cross is restored along W^-1 T_A^T. It is a
 // first-order retraction (y - (y + v) = O(|v|^2) on the basic variables), not a second-order
 // one: a driver whose model has the constraints' curvature needs the matching multipliers,
-// J_B^-T (grad f)_B (EstimateEqualityMultipliers with basic = true), as the sparse LM uses.
+// J_B^-T (grad f - J_g^T mu)_B (EstimateEqualityMultipliers with basic = true), as the sparse
+// LM uses.
 // A cost that reads only non-basic variables is exactly as linear along it as in them; the
 // sparse LM picks this retraction for that reason (cmc/sparse/levenberg_marquardt.hpp). Its
 // domain is smaller (a non-basic step that the basic variables cannot absorb has no graph

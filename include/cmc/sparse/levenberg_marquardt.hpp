@@ -32,10 +32,10 @@
 // the threshold pivoting passes them over): on the chain, each joint's q, qd, qdd. A stiff
 // cost on them (collocation defects with sigma 1e-3) is then exactly linear along the
 // retraction, where the orthographic retraction's normal correction moved them by O(|v|^2)
-// and every long step mispredicted by 1e6 times that. On the quadruped jump the run to
-// stationarity went from 896 in 44 s to 671 in 23 s (`quadruped_jump --solver cmc --threads 2
-// --retraction orthographic|graph --metric 0 --soc 0`, 2026-12-24); the baselines keep the
-// orthographic retraction (internal::InnerLm).
+// and every long step mispredicted by 1e6 times that. On the quadruped jump the run on to
+// cmc's stopping tests went from 896 in 44 s to 671 in 24 s (`quadruped_jump --solver cmc
+// --threads 2`, against `--retraction orthographic --metric 0 --soc 0`, 2026-12-24); the
+// baselines keep the orthographic retraction (internal::InnerLm).
 // Second-order correction (second_order_correction): a step that slides along an active
 // inequality whose value curves on the manifold (a torque limit, as a function of q, qd, qdd)
 // is put back on the bound by a tangential correction the model does not see. After such a
@@ -199,7 +199,8 @@ class SparseSubproblem {
         metric_ok_[At(c)] = false;
         if (frames_[At(c)].eval.g.size() == 0 || size_[At(c)] == 0) return;
         Eigen::MatrixXd H = pair_values_[At(c)];
-        const double top = std::max(1e-300, H.diagonal().cwiseAbs().maxCoeff());
+        const double top = H.diagonal().cwiseAbs().maxCoeff();
+        if (!(top > 0.0)) return;  // no cost reads the component: the Euclidean metric
         H.diagonal().array() += kMetricFloor * top;
         metric_[At(c)].compute(H);
         metric_ok_[At(c)] = metric_[At(c)].info() == Eigen::Success;
@@ -355,11 +356,26 @@ class SparseSubproblem {
   // multiplier estimates of a non-stationary point, often predicts worse than A_GN; near one A
   // is the accurate model. When this choice came in, the (5, 10) chain (`chain_trajectory
   // --links 5 --knots 10 --solver cmc --max-iter 5000`) took 982 iterations, 1959 with A alone
-  // (the same command at commit c115313). Later changes moved its path: on 2026-12-24 it
-  // converges in 1994 iterations to cost 0.03277, and with `--curvature 0` (A_GN alone) in 393
-  // to a higher minimum, 0.04312. The first step uses A_GN.
+  // (the same command at commit c115313). Later changes moved its path: on 2026-12-24, with
+  // the orthographic retraction (`--graph 0 --metric 0 --soc 0 --curvature 1`), it converged
+  // in 1994 iterations to cost 0.03277, and with A_GN alone in 393 to a higher minimum,
+  // 0.04312. The first step uses A_GN.
   QpInfo SolveStep(double lambda) {
     if (soc_applied_ && lambda != soc_lambda_) RestoreLowers();
+    if (soc_applied_) {
+      // The shifted bounds can exclude theta = 0 (an active row that drifted outward): a
+      // corrected step that the QP cannot certify, or that no longer predicts a decrease
+      // above f's round-off, is dropped for the plain one (rejected before, so the loop
+      // rejects it again and raises lambda).
+      const QpInfo info = SolveModel(lambda);
+      if ((info.status == QpStatus::kSolved || info.status == QpStatus::kMaxIterations) &&
+          Predicted() > cmc::internal::RoundOff(f_))
+        return info;
+      RestoreLowers();
+    }
+    return SolveModel(lambda);
+  }
+  QpInfo SolveModel(double lambda) {
     const bool gauss_newton = UseGaussNewton();
     const QpInfo info = SolveDamped(gauss_newton ? A_gauss_newton_ : A_, lambda);
     if (gauss_newton || info.status != QpStatus::kIndefinite) return info;
@@ -587,7 +603,7 @@ class SparseSubproblem {
   // retraction's tangential correction), shifts its row of the step QP, T_i theta >= -g_i - delta_i,
   // and the step is solved again at the same lambda, once per lambda.
   bool SecondOrderCorrection(double lambda) {
-    if (!soc_enabled_ || !policy_.options().graph) return false;
+    if (!soc_enabled_ || !GraphRetraction(policy_)) return false;
     if (lambda == soc_lambda_) {
       RestoreLowers();
       return false;
@@ -642,6 +658,10 @@ class SparseSubproblem {
       return false;
     }
     return true;
+  }
+  // Retract's graph chord runs only as its first try (Options::orthographic).
+  static bool GraphRetraction(const ComponentProjection& p) {
+    return p.options().graph && p.options().orthographic;
   }
   void RestoreLowers() {
     if (!soc_applied_) return;
@@ -757,7 +777,7 @@ class SparseSubproblem {
       (*mu)[F.active[k]] = F.cone_multipliers[static_cast<Eigen::Index>(k)];
     problem_.GatherComponent(c, grad_, grad);
     if (F.inv_scale.size() != 0) grad->array() *= F.inv_scale.array();
-    EstimateEqualityMultipliers(F, *grad, nu, policy_.options().graph);
+    EstimateEqualityMultipliers(F, *grad, nu, GraphRetraction(policy_));
   }
 
   // -(d.theta + 0.5 theta^T M theta) for the current step.
