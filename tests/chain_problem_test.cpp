@@ -228,6 +228,8 @@ TEST_CASE("chain: cmc's LM reaches a stationary point of the (5, 10) chain throu
     cmc::sparse::LevenbergMarquardt lm;
     lm.options.constraint_curvature = false;
     lm.options.max_iterations = 3000;
+    lm.retraction.mutable_options().graph = true;
+    lm.model_metric = true;
     lm.second_order_correction = second_order_correction;
     *x = c.problem.initial_point();
     *worst = 0.0;

@@ -100,6 +100,11 @@ bool SolveSparse(const char* name, const Solver& solver, const chain::Chain& c, 
 bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*) {
   cmc::sparse::LevenbergMarquardt lm;
   lm.options.constraint_curvature = false;  // cmc's model here (see Usage)
+  // cmc's settings on this benchmark: the graph retraction, restored inequalities in the
+  // model's metric, the second-order correction (docs/sparse.md, "The graph retraction").
+  lm.retraction.mutable_options().graph = true;
+  lm.model_metric = true;
+  lm.second_order_correction = true;
   Configure(a, &lm);
   lm.options.max_iterations = a.max_iter;
   return SolveSparse("cmc", lm, c, a, row);

@@ -146,13 +146,13 @@ bool SolveCmc(const quadruped::Jump& jump, const Args& a, Eigen::VectorXd* x, Re
   const bool reference = a.stop == "reference";
   cmc::sparse::LevenbergMarquardt lm =
       reference ? cmc::sparse::internal::InnerLm(100) : cmc::sparse::LevenbergMarquardt{};
-  if (reference) {  // cmc's own LM; the reference's stop only takes the reference's rule
-    const cmc::sparse::LevenbergMarquardt own;
-    lm.kink_damping = own.kink_damping;
-    lm.retraction = own.retraction;
-    lm.model_metric = own.model_metric;
-    lm.second_order_correction = own.second_order_correction;
-  }
+  // cmc's own LM (the reference's stop only takes the reference's rule), with cmc's settings
+  // on this benchmark: the graph retraction, restored inequalities in the model's metric, the
+  // second-order correction (docs/sparse.md, "The graph retraction").
+  lm.kink_damping = true;
+  lm.retraction.mutable_options().graph = true;
+  lm.model_metric = true;
+  lm.second_order_correction = true;
   Configure(a, &lm);
   if (!reference) lm.options.max_iterations = a.max_iter;
   if (!reference || a.function_tolerance > 0.0)

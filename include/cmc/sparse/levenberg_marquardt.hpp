@@ -21,8 +21,9 @@
 //  - step: argmin d.theta + 0.5 theta^T (A + lambda I) theta s.t. each component's inequality
 //    rows in its tangent coordinates (active ones: the cone; inactive ones: linearized), solved
 //    exactly by cmc/sparse/step_qp.hpp;
-//  - retraction: each component's graph retraction (cmc/sparse/component_projection.hpp,
-//    Options::graph): the split's non-basic variables take their step, the basic ones restore
+//  - retraction: each component's retraction (cmc/sparse/component_projection.hpp); with
+//    its Options::graph (off by default; the benchmarks' cmc runs it) the graph retraction:
+//    the split's non-basic variables take their step, the basic ones restore
 //    h = 0, and an inequality the step would cross is put back on its bound in the tangent
 //    metric of the component's Gauss-Newton block (model_metric); free variables move by
 //    their step.
@@ -364,12 +365,11 @@ class SparseSubproblem {
     if (soc_applied_ && lambda != soc_lambda_) RestoreLowers();
     if (soc_applied_) {
       // The shifted bounds can exclude theta = 0 (an active row that drifted outward): a
-      // corrected step that the QP cannot certify, or that no longer predicts a decrease
-      // above f's round-off, is dropped for the plain one (rejected before, so the loop
-      // rejects it again and raises lambda).
+      // corrected step that the QP cannot certify is dropped for the plain one (rejected
+      // before, so the loop rejects it again and raises lambda) rather than ending the solve.
+      // One that predicts little is judged as any step is (an unmeasured one by f itself).
       const QpInfo info = SolveModel(lambda);
-      if ((info.status == QpStatus::kSolved || info.status == QpStatus::kMaxIterations) &&
-          Predicted() > cmc::internal::RoundOff(f_))
+      if (info.status == QpStatus::kSolved || info.status == QpStatus::kMaxIterations)
         return info;
       RestoreLowers();
     }
@@ -1103,7 +1103,11 @@ class SparseSubproblem {
 class LevenbergMarquardt {
  public:
   TrustRegionOptions options;
-  ComponentProjection retraction = GraphRetraction();
+  // Its Options::graph turns on the graph retraction (see the file comment): off by default,
+  // since on a badly conditioned split (eight points on circles pulled by a cost,
+  // tests/sparse_lm_test.cpp) the solve with it stalls; the chain and quadruped benchmarks
+  // run cmc with it, model_metric and second_order_correction.
+  ComponentProjection retraction;
   int num_threads = 1;  // components in parallel (1: the calling thread only)
   // Scale each variable entry by s_j = 1 + |column j of the cost Jacobian| at the feasible
   // start (Jacobi scaling, as Ceres scales its linear solves), for the whole solve: the tangent
@@ -1122,10 +1126,10 @@ class LevenbergMarquardt {
   // The retraction restores an inequality that the step would cross along the tangent metric
   // of the component's Gauss-Newton block (plus 1e-6 of its largest diagonal entry): the
   // correction the cost minds least. false: the Euclidean metric of the tangent coordinates.
-  bool model_metric = true;
+  bool model_metric = false;
   // After a rejected step whose retraction had to put inequalities back on their bounds: the
   // second-order correction (SparseSubproblem::SecondOrderCorrection), with the graph retraction.
-  bool second_order_correction = true;
+  bool second_order_correction = false;
   // The step QP (cmc/sparse/step_qp.hpp). Its active-set iterations are capped at 20 per step:
   // each iterate of the primal method is feasible and lowers the model, so a capped step is
   // still a descent step (the ratio test judges it), and its working set warm-starts the next
@@ -1182,11 +1186,6 @@ class LevenbergMarquardt {
   }
 
  private:
-  static ComponentProjection GraphRetraction() {
-    ComponentProjection::Options o;
-    o.graph = true;
-    return ComponentProjection(o);
-  }
   static BlockQpOptions StepQpDefaults() {
     BlockQpOptions o;
     o.max_iterations = 20;
