@@ -7,6 +7,7 @@
 // own blocks, one bounded Dynamic Jet (at most 8) and Jet<Dynamic> (Dynamic blocks and the
 // dense reference Jacobians).
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <map>
@@ -20,6 +21,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmc/problem.hpp>
+#include <cmc/sparse/parallel.hpp>
 
 namespace {
 
@@ -1164,6 +1166,46 @@ TEST_CASE("a 71-knot trajectory: 75 components, and concurrent evaluation equals
   REQUIRE(problem.EvaluateCosts(x, &costs) == cmc::EvalStatus::kOk);
   CHECK(costs.Jacobian(10).cols() == 26);
   CHECK(FactorJacobianError(problem, problem.costs()[10].factor, x) < 1e-7);
+  // The costs on several threads (the 70 collocations are three chunks): the same bits.
+  for (int threads : {2, 3}) {
+    cmc::CostEvaluation par;
+    REQUIRE(problem.EvaluateCosts(x, &par, true, threads) == cmc::EvalStatus::kOk);
+    CHECK(par.cost == costs.cost);
+    CHECK((par.residuals.array() == costs.residuals.array()).all());
+    for (int k = 0; k < costs.num_costs(); ++k)
+      CHECK(Eigen::MatrixXd(par.Jacobian(k)) == Eigen::MatrixXd(costs.Jacobian(k)));
+  }
+}
+
+namespace {
+struct FailsAbove {  // r = x, or a failure where x0 > limit
+  static constexpr int kInputSize = 1, kOutputSize = 1;
+  double limit = 0.0;
+  template <class T>
+  bool operator()(const cmc::Vector<1, T>& x, cmc::Vector<1, T>& r) const {
+    r[0] = x[0];
+    return x[0] <= limit;
+  }
+};
+}  // namespace
+
+TEST_CASE("costs on several threads report the failing cost a serial loop reports",
+          "[problem][threads]") {
+  // 100 costs; the ones at 40 and 90 (different chunks) fail: the first, whatever the threads.
+  cmc::Problem problem;
+  for (int k = 0; k < 100; ++k) {
+    const auto v = problem.AddVariable<1>(cmc::Vector<1>(k == 40 || k == 90 ? 2.0 : 0.5));
+    REQUIRE(problem.AddCost(FailsAbove{1.0}, 1.0, v).ok());
+  }
+  REQUIRE(problem.Finalize());
+  for (int threads : {1, 2, 4}) {
+    for (bool jacobians : {false, true}) {
+      cmc::CostEvaluation costs;
+      CHECK(problem.EvaluateCosts(problem.initial_point(), &costs, jacobians, threads) ==
+            cmc::EvalStatus::kFunctorFailed);
+      CHECK(costs.failed_factor == problem.costs()[40].factor);
+    }
+  }
 }
 
 TEST_CASE("an evaluation object follows its problem through Add and Finalize", "[problem]") {
@@ -1205,4 +1247,33 @@ TEST_CASE("an evaluation object follows its problem through Add and Finalize", "
   CHECK(moved.AddInequality(Height{}, q).ok());
   REQUIRE(moved.Finalize());
   CHECK(moved.num_components() == 1);
+}
+
+TEST_CASE("ParallelFor runs every item once, also nested and from two threads at once",
+          "[problem][threads]") {
+  // Each item counts its runs; a nested call (run inline) and a second caller finding the
+  // pool busy (run on its own thread) must still run each of their items exactly once.
+  const auto check = [](int n, int threads) {
+    std::vector<std::atomic<int>> runs(static_cast<std::size_t>(n));
+    std::atomic<int> nested{0};
+    cmc::sparse::ParallelFor(n, threads, [&](int i) {
+      runs[static_cast<std::size_t>(i)].fetch_add(1);
+      if (i == 1) cmc::sparse::ParallelFor(5, threads, [&](int) { nested.fetch_add(1); });
+    });
+    int wrong = n > 1 && nested.load() != 5 ? 1 : 0;
+    for (const std::atomic<int>& r : runs) wrong += r.load() != 1;
+    return wrong;
+  };
+  int wrong = 0;
+  for (int threads = 1; threads <= 4; ++threads)
+    for (int n = 0; n <= 40; ++n) wrong += check(n, threads);
+  std::atomic<int> concurrent{0};
+  auto work = [&] {
+    for (int round = 0; round < 200; ++round) concurrent.fetch_add(check(37, 2 + round % 2));
+  };
+  std::thread a(work), b(work);
+  a.join();
+  b.join();
+  CHECK(wrong == 0);
+  CHECK(concurrent.load() == 0);
 }

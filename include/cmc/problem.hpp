@@ -62,6 +62,7 @@
 #include "cmc/internal/disjoint_sets.hpp"
 #include "cmc/internal/factor.hpp"
 #include "cmc/internal/pose.hpp"
+#include "cmc/sparse/parallel.hpp"
 #include "cmc/types.hpp"
 
 namespace cmc {
@@ -642,9 +643,11 @@ class Problem {
     return EvaluateComponentImpl(c, y.data(), true, eval, jacobians);
   }
 
-  /// Every cost at the flat point x. Works before Finalize.
+  /// Every cost at the flat point x. Works before Finalize. With num_threads > 1 the costs are
+  /// evaluated in parallel (each writes only its own rows), with the same result bitwise and
+  /// the same failing factor (the first in cost order) as on one thread.
   EvalStatus EvaluateCosts(const Eigen::Ref<const Eigen::VectorXd>& x, CostEvaluation* eval,
-                           bool jacobians = true) const;
+                           bool jacobians = true, int num_threads = 1) const;
 
   /// max(|h|_inf, max(-g, 0)) over component c at the flat point x; +inf when a factor cannot
   /// be evaluated or the call is bad. No heap use for fixed-size factors.
@@ -1136,27 +1139,51 @@ inline void Problem::PrepareCosts(CostEvaluation* eval) const {
 }
 
 inline EvalStatus Problem::EvaluateCosts(const Eigen::Ref<const Eigen::VectorXd>& x,
-                                         CostEvaluation* eval, bool jacobians) const {
+                                         CostEvaluation* eval, bool jacobians,
+                                         int num_threads) const {
   eval->failed_factor = -1;
   if (x.size() != ambient_size_) return eval->status = EvalStatus::kWrongSize;
   PrepareCosts(eval);
-  for (const CostFactor& cost : costs_) {
-    const FactorInfo& f = factors_[At(cost.factor)];
-    const Layout& layout = layouts_[At(cost.factor)];
-    double* r = eval->residuals.data() + cost.row_offset;
-    double* J = jacobians ? eval->jacobians_.data() + layout.jacobian_offset : nullptr;
-    const EvalStatus s =
-        models_[At(cost.factor)]->Evaluate(x.data(), layout.global_offsets.data(), r, J);
-    if (s != EvalStatus::kOk) {
-      eval->failed_factor = cost.factor;
-      return eval->status = s;
+  // Costs in chunks of kChunk, each stopping at its first failure; the first failing chunk's
+  // is the one a serial loop reports. One thread: no scratch, no heap.
+  constexpr int kChunk = 32;
+  const int n = static_cast<int>(costs_.size());
+  const int chunks = (n + kChunk - 1) / kChunk;
+  const auto run = [&](int chunk, EvalStatus* status) {  // the failing cost, or -1
+    for (int k = chunk * kChunk; k < std::min(n, (chunk + 1) * kChunk); ++k) {
+      const CostFactor& cost = costs_[At(k)];
+      const FactorInfo& f = factors_[At(cost.factor)];
+      const Layout& layout = layouts_[At(cost.factor)];
+      double* r = eval->residuals.data() + cost.row_offset;
+      double* J = jacobians ? eval->jacobians_.data() + layout.jacobian_offset : nullptr;
+      *status = models_[At(cost.factor)]->Evaluate(x.data(), layout.global_offsets.data(), r, J);
+      if (*status != EvalStatus::kOk) return k;
+      // Whitening here keeps every consumer (LM, a merit, IPOPT) on the same scaled residual.
+      const double w = 1.0 / f.sigma;
+      for (int i = 0; i < f.num_rows; ++i) r[i] *= w;
+      if (J != nullptr) {
+        for (int i = 0; i < f.num_rows * f.num_columns; ++i) J[i] *= w;
+      }
     }
-    // Whitening here keeps every consumer (LM, a merit, IPOPT) on the same scaled residual.
-    const double w = 1.0 / f.sigma;
-    for (int i = 0; i < f.num_rows; ++i) r[i] *= w;
-    if (J != nullptr) {
-      for (int i = 0; i < f.num_rows * f.num_columns; ++i) J[i] *= w;
+    return -1;
+  };
+  const auto fail = [&](int k, EvalStatus s) {
+    eval->failed_factor = costs_[At(k)].factor;
+    return eval->status = s;
+  };
+  if (num_threads <= 1 || chunks <= 1) {
+    EvalStatus s = EvalStatus::kOk;
+    for (int chunk = 0; chunk < chunks; ++chunk) {
+      const int k = run(chunk, &s);
+      if (k >= 0) return fail(k, s);
     }
+  } else {
+    std::vector<int> failed(At(chunks), -1);
+    std::vector<EvalStatus> status(At(chunks), EvalStatus::kOk);
+    sparse::ParallelFor(chunks, num_threads,
+                        [&](int chunk) { failed[At(chunk)] = run(chunk, &status[At(chunk)]); });
+    for (int chunk = 0; chunk < chunks; ++chunk)
+      if (failed[At(chunk)] >= 0) return fail(failed[At(chunk)], status[At(chunk)]);
   }
   eval->cost = 0.5 * internal::SquaredNorm(eval->residuals);
   return eval->status = EvalStatus::kOk;

@@ -67,8 +67,10 @@
 // violations and every callback's point are in the problem's own units.
 //
 // Threads: num_threads > 1 linearizes, projects onto the cones and retracts the components in
-// parallel (cmc/sparse/parallel.hpp); every result is combined in component order, so the
-// answer is bitwise the same for any num_threads. (A step's retraction stops after the first
+// parallel, and evaluates the costs and assembles the model's blocks in parallel
+// (cmc/sparse/parallel.hpp, one pool of threads for the process); every result is combined in
+// component order (a block of the model sums its costs' terms in cost order), so the answer
+// is bitwise the same for any num_threads. (A step's retraction stops after the first
 // group of 16 components in which one fails; the groups are fixed, so this holds too.)
 //
 // Active set and multipliers in the Summary: an inequality of component c, row i of its g, has
@@ -184,7 +186,7 @@ class SparseSubproblem {
     if (!layout_ready_) SetUpLayout();
 
     ++summary->gradient_evaluations;
-    if (problem_.EvaluateCosts(*x_, &costs_, true) != EvalStatus::kOk) {
+    if (problem_.EvaluateCosts(*x_, &costs_, true, threads_) != EvalStatus::kOk) {
       summary->termination = costs_.status == EvalStatus::kWrongSize
                                  ? TerminationType::kInvalidInput
                                  : TerminationType::kEvaluationFailed;
@@ -214,9 +216,22 @@ class SparseSubproblem {
 
     // The cone-projected gradient, per component (free variables: no cone).
     theta_cone_.resize(n_);
+    // With the step QP's rows: every inequality in tangent coordinates, b = -max(g, 0) so that
+    // theta = 0 is feasible. Degenerate rows are left out as in the dense path
+    // (Cmc::InequalityRows); inactive rows are kept whatever their angle to the component (the
+    // dense path drops those with a sine below kMinStepRowSine). In the scaled variables a
+    // perfectly transversal torque limit can have a sine far below it (its torque is tied to
+    // weakly scaled wrenches), and a row left out is crossed at first order and put back by the
+    // retraction, unseen by the model: with the dense path's rule the scaled (5, 10) chain
+    // stalled far from a stationary point (commit 07d1063 has the measurement).
     ParallelFor(C, threads_, [&](int c) {
       cone_status_[At(c)] = ProjectOntoCone(
           &frames_[At(c)], -d_.segment(offset_[At(c)], size_[At(c)]), &theta_c_[At(c)]).status;
+      const ComponentFrame& F = frames_[At(c)];
+      QpBlock& blk = qp_blocks_[At(c)];
+      blk.rows = F.tangent_rows;
+      blk.lower = -F.eval.g.cwiseMax(0.0);
+      for (int i : F.degenerate) blk.rows.row(i).setZero();
     });
     for (int c = 0; c < C; ++c) {
       if (cone_status_[At(c)] != QpStatus::kSolved) {
@@ -244,21 +259,6 @@ class SparseSubproblem {
       }
     }
 
-    // The step QP's rows: every inequality in tangent coordinates, b = -max(g, 0) so that
-    // theta = 0 is feasible. Degenerate rows are left out as in the dense path
-    // (Cmc::InequalityRows); inactive rows are kept whatever their angle to the component (the
-    // dense path drops those with a sine below kMinStepRowSine). In the scaled variables a
-    // perfectly transversal torque limit can have a sine far below it (its torque is tied to
-    // weakly scaled wrenches), and a row left out is crossed at first order and put back by the
-    // retraction, unseen by the model: with the dense path's rule the scaled (5, 10) chain
-    // stalled far from a stationary point (commit 07d1063 has the measurement).
-    for (int c = 0; c < C; ++c) {
-      const ComponentFrame& F = frames_[At(c)];
-      QpBlock& blk = qp_blocks_[At(c)];
-      blk.rows = F.tangent_rows;
-      blk.lower = -F.eval.g.cwiseMax(0.0);
-      for (int i : F.degenerate) blk.rows.row(i).setZero();
-    }
     const bool curvature = options_.constraint_curvature;
     for (Curvature& w : curvature_) w.has_curvature = false;
     if (curvature) ParallelFor(C, threads_, [&](int c) { SubtractCurvature(c); });
@@ -453,7 +453,7 @@ class SparseSubproblem {
 
   // f(x) - f(y) as 0.5 (r_x - r_y) . (r_x + r_y), free of the cancellation in f(x) - f(y).
   EvalStatus Decrease(double* f_new, double* actual) {
-    const EvalStatus s = problem_.EvaluateCosts(y_, &costs_y_, false);
+    const EvalStatus s = problem_.EvaluateCosts(y_, &costs_y_, false, threads_);
     if (s != EvalStatus::kOk) return s;
     *f_new = costs_y_.cost;
     const Eigen::VectorXd& rx = costs_.residuals;
@@ -850,6 +850,20 @@ class SparseSubproblem {
         for (std::size_t j = i; j < L.blocks.size(); ++j)
           L.pairs.push_back(pair_of(L.blocks[i], L.blocks[j]));
     }
+    // Each pair block's and each block's terms, in cost order (AssembleModel).
+    pair_terms_.assign(pairs_.size(), {});
+    block_terms_.assign(At(nb), {});
+    for (int k = 0; k < nc; ++k) {
+      const CostLayout& L = cost_layout_[At(k)];
+      std::size_t pk = 0;
+      for (std::size_t i = 0; i < L.blocks.size(); ++i) {
+        block_terms_[At(L.blocks[i])].push_back({k, static_cast<int>(i), static_cast<int>(i)});
+        for (std::size_t j = i; j < L.blocks.size(); ++j, ++pk)
+          pair_terms_[At(L.pairs[pk])].push_back(
+              {k, static_cast<int>(i), static_cast<int>(j)});
+      }
+    }
+    cost_basis_.resize(At(nc));
     pair_values_.resize(pairs_.size());
     for (std::size_t k = 0; k < pairs_.size(); ++k)
       pair_values_[k].setZero(size_[At(pairs_[k].first)], size_[At(pairs_[k].second)]);
@@ -910,44 +924,63 @@ class SparseSubproblem {
     for (Eigen::MatrixXd& P : pair_values_) P.setZero();
     grad_.setZero(x_->size());
     const int nc = static_cast<int>(cost_layout_.size());
+    // J_k B per cost, in parallel; then each pair block and each block of d sums its terms in
+    // cost order on one thread, so A and d are bitwise the same for any thread count.
+    constexpr int kChunk = 16;
+    ParallelFor((nc + kChunk - 1) / kChunk, threads_, [&](int chunk) {
+      for (int k = chunk * kChunk; k < std::min(nc, (chunk + 1) * kChunk); ++k) {
+        const CostLayout& L = cost_layout_[At(k)];
+        const FactorInfo& info = problem_.factor(problem_.costs()[At(k)].factor);
+        Eigen::MatrixXd& RB = cost_basis_[At(k)];
+        RB.setZero(costs_.Residual(k).size(), L.width);
+        for (std::size_t j = 0; j < L.block_of.size(); ++j) {
+          const int blk = L.block_of[j];
+          const int col = L.columns[At(L.slot[j])];
+          const auto J = costs_.JacobianBlock(k, static_cast<int>(j));
+          if (blk < C) {
+            const Eigen::MatrixXd& B = frames_[At(blk)].inv_scale.size() != 0
+                                           ? user_basis_[At(blk)]
+                                           : frames_[At(blk)].basis;
+            RB.middleCols(col, size_[At(blk)]).noalias() +=
+                J * B.middleRows(L.row_in_block[j], J.cols());
+          } else {
+            RB.middleCols(col, size_[At(blk)]) +=
+                J * inv_scale_.segment(problem_.variable_offset(info.variables[j]), J.cols())
+                        .asDiagonal();
+          }
+        }
+      }
+    });
     for (int k = 0; k < nc; ++k) {
       const CostLayout& L = cost_layout_[At(k)];
       const FactorInfo& info = problem_.factor(problem_.costs()[At(k)].factor);
       const auto r = costs_.Residual(k);
-      const std::size_t g = grouped ? At(group_[At(k)]) : 0;
-      const double w = grouped ? group_weight_[g] : 1.0;
-      std::vector<Eigen::MatrixXd>& pair_values = grouped ? group_pairs_[g] : pair_values_;
-      Eigen::VectorXd& d = grouped ? group_d_[g] : d_;
-      if (grouped) group_f_[g] += 0.5 * r.squaredNorm();
-      RB_.setZero(r.size(), L.width);
+      const double w = grouped ? group_weight_[At(group_[At(k)])] : 1.0;
+      if (grouped) group_f_[At(group_[At(k)])] += 0.5 * r.squaredNorm();
       for (std::size_t j = 0; j < L.block_of.size(); ++j) {
-        const int blk = L.block_of[j];
-        const int col = L.columns[At(L.slot[j])];
         const auto J = costs_.JacobianBlock(k, static_cast<int>(j));
         grad_.segment(problem_.variable_offset(info.variables[j]), J.cols()).noalias() +=
             w * (J.transpose() * r);
-        if (blk < C) {
-          const Eigen::MatrixXd& B = frames_[At(blk)].inv_scale.size() != 0
-                                         ? user_basis_[At(blk)]
-                                         : frames_[At(blk)].basis;
-          RB_.middleCols(col, size_[At(blk)]).noalias() +=
-              J * B.middleRows(L.row_in_block[j], J.cols());
-        } else {
-          RB_.middleCols(col, size_[At(blk)]) +=
-              J * inv_scale_.segment(problem_.variable_offset(info.variables[j]), J.cols())
-                      .asDiagonal();
-        }
-      }
-      std::size_t pk = 0;
-      for (std::size_t i = 0; i < L.blocks.size(); ++i) {
-        const auto Ri = RB_.middleCols(L.columns[i], size_[At(L.blocks[i])]);
-        d.segment(offset_[At(L.blocks[i])], Ri.cols()).noalias() += Ri.transpose() * r;
-        for (std::size_t j = i; j < L.blocks.size(); ++j, ++pk) {
-          const auto Rj = RB_.middleCols(L.columns[j], size_[At(L.blocks[j])]);
-          pair_values[At(L.pairs[pk])].noalias() += Ri.transpose() * Rj;
-        }
       }
     }
+    const auto term = [&](const Term& t, int i) {
+      const CostLayout& L = cost_layout_[At(t.cost)];
+      return cost_basis_[At(t.cost)].middleCols(L.columns[At(i)], size_[At(L.blocks[At(i)])]);
+    };
+    ParallelFor(static_cast<int>(pairs_.size()), threads_, [&](int p) {
+      for (const Term& t : pair_terms_[At(p)]) {
+        Eigen::MatrixXd& P =
+            grouped ? group_pairs_[At(group_[At(t.cost)])][At(p)] : pair_values_[At(p)];
+        P.noalias() += term(t, t.i).transpose() * term(t, t.j);
+      }
+    });
+    ParallelFor(static_cast<int>(size_.size()), threads_, [&](int b) {
+      for (const Term& t : block_terms_[At(b)]) {
+        Eigen::VectorXd& d = grouped ? group_d_[At(group_[At(t.cost)])] : d_;
+        d.segment(offset_[At(b)], size_[At(b)]).noalias() +=
+            term(t, t.i).transpose() * costs_.Residual(t.cost);
+      }
+    });
     grad_norm_ = grad_.norm();
     if (grouped) CombineGroups();
   }
@@ -966,10 +999,13 @@ class SparseSubproblem {
   }
 
   // A's values in its column order (the pattern of SetUpLayout), from the pair blocks.
+  // Each column block's values start at its first column's entry of the compressed pattern,
+  // so the blocks are written in parallel.
   void WriteValues() {
-    double* val = A_.valuePtr();
     const int nb = static_cast<int>(size_.size());
-    for (int q = 0; q < nb; ++q)
+    ParallelFor(nb, threads_, [&](int q) {
+      if (size_[At(q)] == 0) return;
+      double* val = A_.valuePtr() + A_.outerIndexPtr()[offset_[At(q)]];
       for (int j = 0; j < size_[At(q)]; ++j)
         for (const BlockRef& ref : column_blocks_[At(q)]) {
           const Eigen::MatrixXd& P = pair_values_[At(ref.pair)];
@@ -980,6 +1016,7 @@ class SparseSubproblem {
             for (int i = 0; i < m; ++i) *val++ = P(j, i);
           }
         }
+    });
   }
 
   // A_cc -= sym(B^T C B) with C = sum nu_i hess h_i + sum mu_j hess g_j of component c: the
@@ -1022,6 +1059,9 @@ class SparseSubproblem {
     std::vector<int> pairs;         // pair index of (blocks[i], blocks[j]), i <= j, row-major
     int width = 0;
   };
+  struct Term {  // cost `cost`'s product (J B)_i^T (J B)_j, i, j into its CostLayout::blocks
+    int cost, i, j;
+  };
   struct BlockRef {
     int block;        // row block
     int pair;         // into pairs_
@@ -1055,7 +1095,8 @@ class SparseSubproblem {
   std::vector<Eigen::MatrixXd> pair_values_;
   std::vector<std::vector<BlockRef>> column_blocks_;
   std::vector<int> diag_;
-  Eigen::MatrixXd RB_;
+  std::vector<Eigen::MatrixXd> cost_basis_;  // J_k B per cost (AssembleModel)
+  std::vector<std::vector<Term>> pair_terms_, block_terms_;
 
   std::vector<int> group_;              // per cost (empty: no groups)
   std::vector<double> group_weight_, group_f_;  // per group: weight, 0.5 |r_g|^2

@@ -10,10 +10,107 @@
 
 #include <algorithm>
 #include <atomic>
+#include <condition_variable>
+#include <cstddef>
+#include <mutex>
 #include <thread>
 #include <vector>
 
 namespace cmc::sparse {
+namespace internal {
+
+// The worker threads behind ParallelFor, started on first use and kept for the process: a
+// solve calls ParallelFor a dozen times per step, and starting threads for each call cost more
+// than the work on a small problem (a (5, 10) chain ran 2.2x slower on 2 threads than on 1).
+// One job at a time; a second caller that finds the pool busy, or a job's own items calling
+// ParallelFor, run their items on the calling thread (only the speed differs, never a result).
+class WorkerPool {
+ public:
+  static WorkerPool& Instance() {
+    static WorkerPool pool;
+    return pool;
+  }
+  WorkerPool(const WorkerPool&) = delete;
+  WorkerPool& operator=(const WorkerPool&) = delete;
+  ~WorkerPool() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    wake_.notify_all();
+    for (std::thread& t : workers_) t.join();
+  }
+
+  // Runs item(0), ..., item(n - 1) on the calling thread and up to `helpers` pool threads;
+  // false (nothing run) when the pool is busy or the caller is inside a job.
+  template <class F>
+  bool Run(int n, int helpers, F& item) {
+    if (inside_ || !busy_.try_lock()) return false;
+    std::unique_lock<std::mutex> job(busy_, std::adopt_lock);
+    inside_ = true;  // this thread's items run any ParallelFor of their own inline
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      while (static_cast<int>(workers_.size()) < helpers) {
+        const int index = static_cast<int>(workers_.size());
+        workers_.emplace_back([this, index] { Work(index); });
+      }
+      call_ = [](void* f, int i) { (*static_cast<F*>(f))(i); };
+      context_ = const_cast<void*>(static_cast<const void*>(&item));
+      size_ = n;
+      next_.store(0, std::memory_order_relaxed);
+      helpers_ = helpers;
+      running_ = helpers;
+      ++generation_;
+    }
+    wake_.notify_all();
+    Drain();
+    std::unique_lock<std::mutex> lock(mutex_);
+    done_.wait(lock, [this] { return running_ == 0; });
+    inside_ = false;
+    return true;
+  }
+
+ private:
+  WorkerPool() = default;
+
+  // Set on the pool's threads and on a caller during its job.
+  static inline thread_local bool inside_ = false;
+
+  void Drain() {
+    for (int i = next_.fetch_add(1, std::memory_order_relaxed); i < size_;
+         i = next_.fetch_add(1, std::memory_order_relaxed))
+      call_(context_, i);
+  }
+
+  void Work(int index) {
+    inside_ = true;
+    std::size_t seen = 0;
+    std::unique_lock<std::mutex> lock(mutex_);
+    for (;;) {
+      wake_.wait(lock, [&] { return stop_ || generation_ != seen; });
+      if (stop_) return;
+      seen = generation_;
+      if (index >= helpers_) continue;  // this job wants fewer threads
+      lock.unlock();
+      Drain();
+      lock.lock();
+      if (--running_ == 0) done_.notify_one();
+    }
+  }
+
+  std::mutex busy_;   // held by the caller for the whole job
+  std::mutex mutex_;  // guards the job's fields below and the workers' state
+  std::condition_variable wake_, done_;
+  std::vector<std::thread> workers_;
+  void (*call_)(void*, int) = nullptr;
+  void* context_ = nullptr;
+  int size_ = 0, helpers_ = 0, running_ = 0;
+  std::size_t generation_ = 0;
+  bool stop_ = false;
+  std::atomic<int> next_{0};
+};
+
+}  // namespace internal
 
 /// Runs f(0), ..., f(n - 1) on up to `threads` threads (the calling one included). Each thread
 /// takes the next item not yet taken, so a few slow items (a knot whose retraction needs many
@@ -22,21 +119,8 @@ namespace cmc::sparse {
 template <class F>
 void ParallelFor(int n, int threads, F&& f) {
   const int t = std::max(1, std::min(threads, n));
-  if (t <= 1) {
-    for (int i = 0; i < n; ++i) f(i);
-    return;
-  }
-  std::atomic<int> next{0};
-  const auto work = [&f, &next, n]() {
-    for (int i = next.fetch_add(1, std::memory_order_relaxed); i < n;
-         i = next.fetch_add(1, std::memory_order_relaxed))
-      f(i);
-  };
-  std::vector<std::thread> pool;
-  pool.reserve(static_cast<std::size_t>(t - 1));
-  for (int k = 1; k < t; ++k) pool.emplace_back(work);
-  work();
-  for (std::thread& th : pool) th.join();
+  if (t > 1 && internal::WorkerPool::Instance().Run(n, t - 1, f)) return;
+  for (int i = 0; i < n; ++i) f(i);
 }
 
 }  // namespace cmc::sparse
