@@ -8,11 +8,13 @@
 // dense reference Jacobians).
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <limits>
 #include <map>
 #include <random>
 #include <set>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <type_traits>
@@ -1276,4 +1278,31 @@ TEST_CASE("ParallelFor runs every item once, also nested and from two threads at
   b.join();
   CHECK(wrong == 0);
   CHECK(concurrent.load() == 0);
+
+  // Two threads really run at once: item 0 waits (up to 10 s) until item 1 has started, which
+  // only another thread can do meanwhile.
+  std::atomic<bool> started{false}, met{false};
+  cmc::sparse::ParallelFor(2, 2, [&](int i) {
+    if (i == 1) {
+      started = true;
+      return;
+    }
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+    while (!started && std::chrono::steady_clock::now() < until) std::this_thread::yield();
+    met = started.load();
+  });
+  CHECK(met);
+
+  // An item that throws: the exception reaches the caller, and the pool keeps working.
+  for (int threads : {1, 2, 3}) {
+    std::atomic<int> runs{0};
+    CHECK_THROWS_AS(cmc::sparse::ParallelFor(50, threads,
+                                             [&](int i) {
+                                               runs.fetch_add(1);
+                                               if (i == 7) throw std::runtime_error("item 7");
+                                             }),
+                    std::runtime_error);
+    CHECK(runs.load() >= 1);
+    CHECK(check(40, threads) == 0);
+  }
 }

@@ -645,7 +645,8 @@ class Problem {
 
   /// Every cost at the flat point x. Works before Finalize. With num_threads > 1 the costs are
   /// evaluated in parallel (each writes only its own rows), with the same result bitwise and
-  /// the same failing factor (the first in cost order) as on one thread.
+  /// the same failing factor (the first in cost order) as on one thread; a functor that
+  /// throws gets its exception to the caller on any number of threads.
   EvalStatus EvaluateCosts(const Eigen::Ref<const Eigen::VectorXd>& x, CostEvaluation* eval,
                            bool jacobians = true, int num_threads = 1) const;
 
