@@ -21,6 +21,11 @@ if(CMC_BUILD_TIMING_BENCHMARKS)
   target_link_libraries(lm_scaling_benchmark PRIVATE cmc::cmc benchmark::benchmark)
   target_include_directories(lm_scaling_benchmark PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   cmc_warnings(lm_scaling_benchmark)
+
+  # One ParallelFor call on the thread pool against threads started per call.
+  add_executable(parallel_benchmark parallel_benchmark.cpp)
+  target_link_libraries(parallel_benchmark PRIVATE cmc::cmc benchmark::benchmark)
+  cmc_warnings(parallel_benchmark)
 endif()
 
 # hs_suite: added by the lead

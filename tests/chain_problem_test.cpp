@@ -218,19 +218,73 @@ TEST_CASE("chain: each knot's equality Jacobian has full row rank") {
   }
 }
 
+TEST_CASE("chain: split_by_scale makes every joint's q, qd, qdd tangent coordinates") {
+  // K = 300: a short dt gives qdd a small scale (s = 5.7), within the pivot threshold.
+  const chain::Chain c = SmallChain(5, 300);
+  REQUIRE(c.error.empty());
+  const cmc::Problem& p = c.problem;
+  const Eigen::VectorXd x = p.initial_point();
+  // The LM's Jacobi scaling: s_j = 1 + |column j of the cost Jacobian|.
+  cmc::CostEvaluation costs;
+  REQUIRE(p.EvaluateCosts(x, &costs, true) == cmc::EvalStatus::kOk);
+  Eigen::VectorXd col2 = Eigen::VectorXd::Zero(x.size());
+  for (int k = 0; k < costs.num_costs(); ++k) {
+    const cmc::FactorInfo& info = p.factor(p.costs()[static_cast<std::size_t>(k)].factor);
+    for (std::size_t b = 0; b < info.variables.size(); ++b) {
+      const auto J = costs.JacobianBlock(k, static_cast<int>(b));
+      col2.segment(p.variable_offset(info.variables[b]), J.cols()) +=
+          J.colwise().squaredNorm().transpose();
+    }
+  }
+  const Eigen::VectorXd inv_scale = (1.0 + col2.array().sqrt()).inverse().matrix();
+  // Knots 1..8 (knot 0's state is fixed by equalities): how many of the joints' q, qd, qdd
+  // coordinates the split leaves basic.
+  const auto basic_joint_coordinates = [&](bool split_by_scale) {
+    int basic = 0;
+    for (int k = 1; k <= 8; ++k) {
+      cmc::sparse::ComponentFrame f;
+      p.GatherComponent(k, inv_scale, &f.inv_scale);
+      Eigen::VectorXd y;
+      p.GatherComponent(k, x, &y);
+      y.array() /= f.inv_scale.array();
+      cmc::sparse::FrameOptions o;
+      o.split_by_scale = split_by_scale;
+      REQUIRE(cmc::IsUsable(cmc::sparse::Linearize(p, k, y, cmc::Tolerances{}, &f, o)));
+      const cmc::Component& comp = p.component(k);
+      std::vector<char> nonbasic(static_cast<std::size_t>(comp.ambient_size), 0);
+      for (int i : f.reduction.nonbasic()) nonbasic[static_cast<std::size_t>(i)] = 1;
+      const chain::KnotVariables& v = c.knots[static_cast<std::size_t>(k)];
+      for (std::size_t j = 0; j < v.q.size(); ++j)
+        for (const cmc::Variable<1>* var : {&v.q[j], &v.qd[j], &v.qdd[j]}) {
+          const auto it = std::find(comp.variables.begin(), comp.variables.end(), var->id());
+          REQUIRE(it != comp.variables.end());
+          const int o2 = comp.variable_offsets[static_cast<std::size_t>(it - comp.variables.begin())];
+          if (!nonbasic[static_cast<std::size_t>(o2)]) ++basic;
+        }
+    }
+    return basic;
+  };
+  CHECK(basic_joint_coordinates(true) == 0);
+  // Without it the Markowitz count keeps some qdd basic (three joints per knot, measured).
+  CHECK(basic_joint_coordinates(false) > 0);
+}
+
 TEST_CASE("chain: cmc's LM reaches a stationary point of the (5, 10) chain through feasible iterates",
           "[sparse][lm]") {
   const chain::Chain c = SmallChain(5, 10);
   REQUIRE(c.error.empty());
   // cmc's settings on the chain benchmark (chain_trajectory --solver cmc): the Gauss-Newton
-  // model, the graph retraction in the model's metric, the second-order correction.
+  // model, the graph retraction in the model's metric with the split by scale, the
+  // second-order correction.
   const auto solve = [&](bool second_order_correction, Eigen::VectorXd* x, double* worst) {
     cmc::sparse::LevenbergMarquardt lm;
     lm.options.constraint_curvature = false;
     lm.options.max_iterations = 3000;
     lm.retraction.mutable_options().graph = true;
+    lm.retraction.mutable_options().frame.split_by_scale = true;
     lm.model_metric = true;
     lm.second_order_correction = second_order_correction;
+    lm.correct_accepted_steps = true;  // acts only with the correction
     *x = c.problem.initial_point();
     *worst = 0.0;
     return lm.Solve(c.problem, x, [&](const cmc::IterationSummary&, const Eigen::VectorXd& xi) {
@@ -246,6 +300,7 @@ TEST_CASE("chain: cmc's LM reaches a stationary point of the (5, 10) chain throu
   CHECK(worst <= 1e-9);
   CHECK(c.problem.MaxViolation(x) <= 1e-9);
   CHECK(s.final_cost < 0.1 * s.initial_cost);
+  CHECK(s.corrected_steps > 0);  // accepted steps replaced by their correction (21, measured)
   // The correction acts here: without it the path differs (measured on 2026-12-24: the same
   // settings without it reach a higher minimum, 0.0431 against 0.0328).
   const cmc::Summary plain = solve(false, &x_plain, &worst_plain);

@@ -626,6 +626,71 @@ TEST_CASE("sparse split: a matrix of the last one's pattern is refactored on its
   CHECK(searched_again >= 3);
 }
 
+TEST_CASE("sparse split: pivot classes choose the basic variables before the Markowitz count") {
+  const double rank = cmc::Tolerances{}.rank;
+  const auto rows = [](std::initializer_list<std::initializer_list<double>> r) {
+    Eigen::MatrixXd D(static_cast<Eigen::Index>(r.size()),
+                      static_cast<Eigen::Index>(r.begin()->size()));
+    Eigen::Index i = 0;
+    for (const auto& row : r) {
+      Eigen::Index j = 0;
+      for (double v : row) D(i, j++) = v;
+      ++i;
+    }
+    return SparseRows(D.sparseView());
+  };
+  // x0 + 0.5 x1 = 0: both entries pass the threshold 0.1 and both variables are in one
+  // constraint, so the larger entry, x0, becomes basic; with x0 in a higher class, x1 does.
+  const SparseRows J = rows({{1.0, 0.5}});
+  cmc::sparse::VariableReduction red;
+  REQUIRE(red.Compute(J, rank) == cmc::sparse::ReductionStatus::kOk);
+  CHECK(red.basic() == std::vector<int>{0});
+  red.SetPivotClasses({3, 0});
+  REQUIRE(red.Compute(J, rank) == cmc::sparse::ReductionStatus::kOk);
+  CHECK(red.basic() == std::vector<int>{1});
+  CHECK(red.nonbasic() == std::vector<int>{0});
+  // The threshold still rules: a search never takes an entry below a tenth of the largest.
+  // (A refactorization keeps its pivot down to a hundredth, see the header: `red` would.)
+  cmc::sparse::VariableReduction fresh;
+  fresh.SetPivotClasses({3, 0});
+  REQUIRE(fresh.Compute(rows({{1.0, 0.05}}), rank) == cmc::sparse::ReductionStatus::kOk);
+  CHECK(fresh.basic() == std::vector<int>{0});
+  // Back to no classes: the same matrix gives the search's first split again.
+  red.SetPivotClasses({});
+  REQUIRE(red.Compute(J, rank) == cmc::sparse::ReductionStatus::kOk);
+  CHECK(red.basic() == std::vector<int>{0});
+  // On random matrices with random classes the split keeps its properties, and the classes
+  // summed over the basic variables come out lower than without classes in most trials, never
+  // higher on these (the rule is greedy, one pivot column at a time, so this is measured, not
+  // a theorem).
+  std::mt19937 rng(47);
+  std::uniform_int_distribution<int> cls(0, 2);
+  int better = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    const int m = 20 + trial, n = m + 8;
+    const SparseRows R = RandomSparseRows(m, n, 3, trial % 2 == 1, rng);
+    std::vector<int> classes(static_cast<std::size_t>(n));
+    for (int& c : classes) c = cls(rng);
+    cmc::sparse::VariableReduction plain, ranked;
+    ranked.SetPivotClasses(classes);
+    REQUIRE(plain.Compute(R, rank) == cmc::sparse::ReductionStatus::kOk);
+    REQUIRE(ranked.Compute(R, rank) == cmc::sparse::ReductionStatus::kOk);
+    Eigen::MatrixXd Z;
+    ranked.NullSpace(&Z);
+    CHECK((R * Z).norm() <= 1e-12 * (1.0 + Z.norm()) * (1.0 + R.norm()));
+    const Eigen::VectorXd rhs = RandomVector(m, rng);
+    Eigen::VectorXd d;
+    ranked.SolveBasic(rhs, &d);
+    CHECK((R * d - rhs).norm() <= 1e-11 * (1.0 + d.norm()) * (1.0 + R.norm()));
+    int sum_plain = 0, sum_ranked = 0;
+    for (int b : plain.basic()) sum_plain += classes[static_cast<std::size_t>(b)];
+    for (int b : ranked.basic()) sum_ranked += classes[static_cast<std::size_t>(b)];
+    CHECK(sum_ranked <= sum_plain);
+    if (sum_ranked < sum_plain) ++better;
+  }
+  CHECK(better >= 10);  // the classes changed the split in most trials
+}
+
 // ------------------------------------------------------------------------------ the frame
 
 TEST_CASE("sparse frame: same tangent space, active set and cone as the dense path") {

@@ -42,7 +42,9 @@ struct Args {
   int print_level = 0, max_iter = 3000, curvature = -1, scaling = 1, step_qp_iterations = -1;
   int kink_damping = -1;  // -1: each method's own (cmc on, the baselines' reference LM off)
   int graph = -1, metric = -1, soc = -1;  // -1: each method's own (cmc on, the baselines off)
+  int split = -1, correct_accepted = -1;   // likewise
   double max_cpu_time = 3600.0;
+  double torque_limit_ratio = -1.0, joint_limit = -1.0;  // -1: chain::ChainOptions' defaults
 };
 
 using bench::Number;
@@ -79,6 +81,8 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   lm->jacobi_scaling = a.scaling == 1;
   if (a.kink_damping >= 0) lm->kink_damping = a.kink_damping == 1;
   if (a.graph >= 0) lm->retraction.mutable_options().graph = a.graph == 1;
+  if (a.split >= 0) lm->retraction.mutable_options().frame.split_by_scale = a.split == 1;
+  if (a.correct_accepted >= 0) lm->correct_accepted_steps = a.correct_accepted == 1;
   if (a.metric >= 0) lm->model_metric = a.metric == 1;
   if (a.soc >= 0) lm->second_order_correction = a.soc == 1;
   if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
@@ -103,6 +107,10 @@ bool SolveCmc(const chain::Chain& c, const Args& a, ResultRow* row, std::string*
   // cmc's settings on this benchmark: the graph retraction, restored inequalities in the
   // model's metric, the second-order correction (docs/sparse.md, "The graph retraction").
   lm.retraction.mutable_options().graph = true;
+  // The basic variables chosen by the Jacobi scale first (FrameOptions::split_by_scale): every
+  // joint's q, qd, qdd are then tangent coordinates, under the stiff collocation costs.
+  lm.retraction.mutable_options().frame.split_by_scale = true;
+  lm.correct_accepted_steps = true;  // the correction also for accepted steps
   lm.model_metric = true;
   lm.second_order_correction = true;
   Configure(a, &lm);
@@ -146,7 +154,9 @@ void Usage() {
                "[--solver ipopt|cmc|penalty|augl|sqp|cmopt] "
                "[--threads T] [--json FILE] [--print-level N] [--max-iter N] "
                "[--max-cpu-time S] [--curvature 0|1] [--scaling 0|1] [--step-qp-iterations N]\n"
-               "[--kink-damping 0|1] [--graph 0|1] [--metric 0|1] [--soc 0|1]\n"
+               "[--kink-damping 0|1] [--graph 0|1] [--metric 0|1] [--soc 0|1] [--split 0|1]\n"
+               "[--correct-accepted 0|1]\n"
+               "[--torque-limit-ratio R] [--joint-limit Q]\n"
                "  --max-iter: cmc's LM only (the baselines keep the reference's round caps)\n"
                "  --curvature, --scaling, --step-qp-iterations: cmc's LM and the baselines' rounds\n"
                "    (not sqp, whose steps have no constraints)\n"
@@ -159,9 +169,15 @@ void Usage() {
                "  --graph: the graph retraction (non-basic variables keep their step)\n"
                "  --metric: inequalities restored in the model's metric by the retraction\n"
                "  --soc: the second-order correction of a rejected step\n"
+               "  --split: basic variables chosen by their scale first (the costs' variables\n"
+               "    stay tangent coordinates)\n"
+               "  --correct-accepted: the second-order correction also for an accepted step\n"
+               "    with a ratio below 0.75 (the better trial is taken)\n"
                "    (defaults: 1 for cmc, 0 for the baselines)\n"
                "  --step-qp-iterations: the step QP's active-set iterations per step\n"
-               "    (default 20; 0: the QP's own cap, 3 (rows + variables) + 10)\n");
+               "    (default 20; 0: the QP's own cap, 3 (rows + variables) + 10)\n"
+               "  --torque-limit-ratio, --joint-limit: the task's limits (defaults 0.5 and\n"
+               "    2 rad, docs/chain.md); large values leave every limit inactive\n");
 }
 
 bool Parse(int argc, char** argv, Args* a) {
@@ -192,11 +208,18 @@ bool Parse(int argc, char** argv, Args* a) {
     else if (k == "--soc") ok = integer(&a->soc) && a->soc <= 1;
     else if (k == "--metric") ok = integer(&a->metric) && a->metric <= 1;
     else if (k == "--graph") ok = integer(&a->graph) && a->graph <= 1;
+    else if (k == "--split") ok = integer(&a->split) && a->split <= 1;
+    else if (k == "--correct-accepted")
+      ok = integer(&a->correct_accepted) && a->correct_accepted <= 1;
     else if (k == "--kink-damping") ok = integer(&a->kink_damping) && a->kink_damping <= 1;
     else if (k == "--scaling") ok = integer(&a->scaling) && a->scaling >= 0 && a->scaling <= 1;
     else if (k == "--step-qp-iterations")
       ok = integer(&a->step_qp_iterations) && a->step_qp_iterations >= 0;
     else if (k == "--max-cpu-time") a->max_cpu_time = std::strtod(v, &end), ok = *end == '\0';
+    else if (k == "--torque-limit-ratio")
+      a->torque_limit_ratio = std::strtod(v, &end), ok = *end == '\0' && a->torque_limit_ratio > 0;
+    else if (k == "--joint-limit")
+      a->joint_limit = std::strtod(v, &end), ok = *end == '\0' && a->joint_limit > 0;
     else {
       std::fprintf(stderr, "chain_trajectory: unknown option %s\n", k.c_str());
       return false;
@@ -231,6 +254,8 @@ int main(int argc, char** argv) {
   chain::ChainOptions o;
   o.links = a.links;
   o.knots = a.knots;
+  if (a.torque_limit_ratio > 0) o.torque_limit_ratio = a.torque_limit_ratio;
+  if (a.joint_limit > 0) o.joint_limit = a.joint_limit;
   const auto t0 = std::chrono::steady_clock::now();
   const chain::Chain c = chain::BuildChain(o);
   const double build_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

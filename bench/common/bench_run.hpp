@@ -140,6 +140,7 @@ void RunSparse(const char* name, const Solver& solver, const cmc::Problem& probl
   row->extra.insert(row->extra.end(),
                     {{"gradient_norm", Number(s.gradient_norm)},
                      {"rejected_steps", std::to_string(s.rejected_steps)},
+                     {"corrected_steps", std::to_string(s.corrected_steps)},
                      {"inexact_retractions", std::to_string(s.inexact_retractions)},
                      {"active_inequalities", std::to_string(s.active_set.size())},
                      {"tangent_dimension", std::to_string(s.tangent_dimension)},

@@ -241,6 +241,9 @@ class CostEvaluation {
   std::vector<double> jacobians_;
   std::vector<int> row_offset_, rows_, cols_, jacobian_offset_, block_start_;
   std::vector<int> block_column_, block_size_;
+  // Problem::EvaluateCosts on several threads: each chunk's failing cost and its status.
+  std::vector<int> chunk_failed_;
+  std::vector<EvalStatus> chunk_status_;
 };
 
 namespace internal {
@@ -1179,8 +1182,10 @@ inline EvalStatus Problem::EvaluateCosts(const Eigen::Ref<const Eigen::VectorXd>
       if (k >= 0) return fail(k, s);
     }
   } else {
-    std::vector<int> failed(At(chunks), -1);
-    std::vector<EvalStatus> status(At(chunks), EvalStatus::kOk);
+    std::vector<int>& failed = eval->chunk_failed_;  // kept by eval: no heap after the first
+    std::vector<EvalStatus>& status = eval->chunk_status_;
+    failed.assign(At(chunks), -1);
+    status.assign(At(chunks), EvalStatus::kOk);
     sparse::ParallelFor(chunks, num_threads,
                         [&](int chunk) { failed[At(chunk)] = run(chunk, &status[At(chunk)]); });
     for (int chunk = 0; chunk < chunks; ++chunk)

@@ -84,6 +84,7 @@ struct Summary {
   const char* solver = "";            // the driver's name (a string literal)
   int iterations = 0;                 // accepted steps
   int rejected_steps = 0;             // trial steps that were not taken (trust-region drivers)
+  int corrected_steps = 0;            // accepted steps replaced by their second-order correction
   // Values that were never computed (a solve that stopped before the feasible start) are NaN.
   double initial_cost = kNotComputed;   // at the feasible start
   double final_cost = kNotComputed;
@@ -179,6 +180,7 @@ struct Summary {
     line("tangent dimension", "%d", tangent_dimension);
     line("iterations", "%d", iterations);
     line("rejected steps", "%d", rejected_steps);
+    line("corrected steps", "%d", corrected_steps);
     value("initial cost", "%.12g", initial_cost);
     value("final cost", "%.12g", final_cost);
     value("stationarity |grad|", "%.6g", gradient_norm);

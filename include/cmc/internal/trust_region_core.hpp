@@ -94,6 +94,9 @@ namespace internal {
 // Unmeasured accepted steps in a row that may leave the projected gradient no smaller before
 // the solve stops (see the loop).
 inline constexpr int kMaxStalledSteps = 3;
+// An accepted step with a ratio below this may be replaced by its second-order correction
+// (RunTrustRegion, Subproblem::KeepTrial).
+inline constexpr double kCorrectBelow = 0.75;
 
 // A += 10 sigma * sum_{mu_i > 0} u_i u_i^T (u_i = G_i / |G_i|) with the smallest sigma in
 // {1e-2, 1e-1, ..., 1e6} * scale that makes A + sigma P + floor I positive definite (A is left
@@ -159,6 +162,9 @@ void Convexify(const GMat& G, const MuVec& mu, double floor, double scale, Squar
 //   bool SecondOrderCorrection(lambda) after a measured rejection, before DampKinks: the step
 //                                      QP's bounds shifted by the constraints' drift at the
 //                                      trial (true: retry at the same lambda, once per lambda)
+//   bool KeepTrial(), void RestoreTrial()  an accepted trial set aside (false: not supported,
+//                                      or nothing to correct) while its second-order
+//                                      correction is tried, and put back when that is no better
 //   void Accept()                      x = y (the next Linearize is at y)
 //   double point_norm(); const P& point()
 template <class Sub, class... Callbacks>
@@ -219,30 +225,37 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
       summary->message = std::string("step QP: ") + ToString(qp.status);
       return finish(TerminationType::kQpFailed);
     }
-    const double predicted = sub->Predicted();
-    t0 = clock.seconds();
-    const RetractionResult r = sub->Retract();
-    ++summary->retractions;
-    inner += r.iterations;
-    double f_new = std::numeric_limits<double>::infinity();
-    double actual = -std::numeric_limits<double>::infinity();
-    if (r.ok()) {
-      ++summary->cost_evaluations;
-      if (sub->Decrease(&f_new, &actual) != EvalStatus::kOk) {
-        f_new = std::numeric_limits<double>::infinity();
-        actual = -std::numeric_limits<double>::infinity();
+    // The trial point of the step just solved: y = R(B theta), f(y) and f(x) - f(y)
+    // (infinite when the retraction or the cost failed).
+    const auto measure = [&](RetractionResult* r, double* f_new, double* actual) {
+      t0 = clock.seconds();
+      *r = sub->Retract();
+      ++summary->retractions;
+      inner += r->iterations;
+      *f_new = std::numeric_limits<double>::infinity();
+      *actual = -std::numeric_limits<double>::infinity();
+      if (r->ok()) {
+        ++summary->cost_evaluations;
+        if (sub->Decrease(f_new, actual) != EvalStatus::kOk) {
+          *f_new = std::numeric_limits<double>::infinity();
+          *actual = -std::numeric_limits<double>::infinity();
+        }
+      } else {
+        ++summary->failed_retractions;
       }
-    } else {
-      ++summary->failed_retractions;
-    }
-    summary->retraction_time_s += clock.seconds() - t0;
+      summary->retraction_time_s += clock.seconds() - t0;
+    };
+    double predicted = sub->Predicted();
+    RetractionResult r;
+    double f_new = 0.0, actual = 0.0;
+    measure(&r, &f_new, &actual);
     const double f = sub->cost();
     // Near a minimizer a Newton step's predicted decrease sinks below f's round-off, where
     // rho is noise: such a step is taken when f did not rise beyond what round-off and the
     // retraction explain, and judged by the gradient it leaves (below), rather than
     // rejected into ever larger damping.
     const bool unmeasured = predicted <= RoundOff(f);
-    const double rho = predicted > 0.0 ? actual / predicted : (actual >= 0.0 ? 1.0 : -1.0);
+    double rho = predicted > 0.0 ? actual / predicted : (actual >= 0.0 ? 1.0 : -1.0);
 #ifdef CMC_TR_TRACE
     std::fprintf(stderr,
                  "tr k %d lambda %.3e qp %s it %d pred %.6e actual %.6e retr %s %d |y-x| %.3e "
@@ -278,6 +291,32 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
       lambda = std::max(lambda * nu, options.min_damping * sub->scale());
       nu *= 2.0;
       continue;
+    }
+    // Accepted with a ratio at which the damping barely falls (below kCorrectBelow: Nielsen's
+    // factor is then above 0.875), from a retraction that moved the step to restore
+    // inequalities: the second-order correction's step at the same lambda replaces it when it
+    // lowers f more. Only Subproblems that can keep a trial aside do this.
+    if (!unmeasured && rho < kCorrectBelow && sub->KeepTrial()) {
+      bool corrected = false;
+      if (sub->SecondOrderCorrection(lambda)) {
+        t0 = clock.seconds();
+        const QpInfo qp2 = sub->SolveStep(lambda);
+        summary->step_time_s += clock.seconds() - t0;
+        if (qp2.status == QpStatus::kSolved || qp2.status == QpStatus::kMaxIterations) {
+          const double predicted2 = sub->Predicted();
+          RetractionResult r2;
+          double f_new2 = 0.0, actual2 = 0.0;
+          measure(&r2, &f_new2, &actual2);
+          if (r2.ok() && std::isfinite(f_new2) && predicted2 > RoundOff(f) &&
+              actual2 / predicted2 > options.min_ratio && actual2 > actual) {
+            predicted = predicted2, r = r2, f_new = f_new2, actual = actual2;
+            rho = actual / predicted;
+            corrected = true;
+            ++summary->corrected_steps;
+          }
+        }
+      }
+      if (!corrected) sub->RestoreTrial();
     }
     if (!r.exact()) ++summary->inexact_retractions;
 
@@ -420,6 +459,8 @@ class DenseSubproblem {
   // A dense tangent basis mixes every variable into every coordinate: no block to damp.
   bool DampKinks(double, double) { return false; }
   bool SecondOrderCorrection(double) { return false; }
+  bool KeepTrial() { return false; }
+  void RestoreTrial() {}
   void Accept() { *x_ = y_; }
 
  private:

@@ -406,6 +406,8 @@ class MeritSubproblem {
   // The merit's rejections keep the reference's rule (more damping on the whole model).
   bool DampKinks(double, double) { return false; }
   bool SecondOrderCorrection(double) { return false; }
+  bool KeepTrial() { return false; }
+  void RestoreTrial() {}
   int tangent_size() const { return inner_.tangent_size(); }
 
  private:

@@ -73,6 +73,15 @@ struct FrameOptions {
   // Check |J_h B| <= 1.5e-8 (1 + |J_h|) (a sparse-dense product). The retraction's iterates
   // skip it: their answer is certified by the constraint values themselves.
   bool check_product = true;
+  // With a variable scaling (ComponentFrame::inv_scale): the basic variables are chosen by
+  // the scale's binary order first. Among the pivots the threshold allows, a variable with a
+  // smaller s_j = 1 / inv_scale_j (under Jacobi scaling 1 + |its cost Jacobian column|)
+  // becomes basic before one the costs weigh more (VariableReduction::SetPivotClasses, class
+  // floor(log2 s_j)); the Markowitz count decides within a class. The variables that stiff
+  // costs read are then non-basic, i.e. tangent coordinates: the graph retraction moves them
+  // exactly by the step, so a cost linear in them stays linear along it. Off by default: on
+  // the quadruped jump it leads to another local minimum (see docs/sparse.md).
+  bool split_by_scale = false;
 };
 
 /// A component at its point y. Field names follow cmc::TangentSpace.
@@ -95,6 +104,7 @@ struct ComponentFrame {
   // basis, the cone and the metric of the projection are then those of the scaled variables.
   Eigen::VectorXd inv_scale;
   Eigen::MatrixXd gram_, stacked_;      // scratch of the orthonormalization
+  std::vector<int> pivot_classes_;      // scratch: the split's classes (FrameOptions)
   // Scratch: B row-major, for the sparse (row-major) times B products (see ReduceEqualities).
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> basis_rows_, product_;
   Eigen::VectorXd unscaled_;            // scratch: p = inv_scale (.) y
@@ -214,6 +224,14 @@ inline FrameStatus ReduceEqualities(const Tolerances& tol, ComponentFrame* f,
   const int ng = static_cast<int>(f->eval.g.size());
   f->active.clear();
   f->degenerate.clear();
+  if (options.split_by_scale && f->inv_scale.size() == N) {
+    f->pivot_classes_.resize(static_cast<std::size_t>(N));
+    for (int j = 0; j < N; ++j)  // s_j = 1 / inv_scale_j >= 1: class floor(log2 s_j) >= 0
+      f->pivot_classes_[static_cast<std::size_t>(j)] = std::ilogb(1.0 / f->inv_scale[j]);
+  } else {
+    f->pivot_classes_.clear();
+  }
+  f->reduction.SetPivotClasses(f->pivot_classes_);
   const ReductionStatus rs =
       f->reduction.Compute(f->eval.J_h_x, tol.rank, options.pivot_threshold);
   if (rs == ReductionStatus::kNonFinite) return f->status = FrameStatus::kEvaluationFailed;

@@ -28,12 +28,16 @@
 //    metric of the component's Gauss-Newton block (model_metric); free variables move by
 //    their step.
 //
-// Why the graph retraction. With Jacobi scaling the split picks as non-basic (tangent
+// Why the graph retraction. With Jacobi scaling the split tends to pick as non-basic (tangent
 // coordinates) the variables that the stiff costs read (their scaled columns are small, so
-// the threshold pivoting passes them over): on the chain, each joint's q, qd, qdd. A stiff
-// cost on them (collocation defects with sigma 1e-3) is then exactly linear along the
-// retraction, where the orthographic retraction's normal correction moved them by O(|v|^2)
-// and every long step mispredicted by 1e6 times that. On the quadruped jump the run on to
+// the threshold pivoting passes them over), and with the retraction's
+// frame.split_by_scale (FrameOptions) it picks them first: on the chain, each joint's q, qd,
+// qdd. A stiff cost on them (collocation defects with sigma 1e-3) is then exactly linear
+// along the retraction, where the orthographic retraction's normal correction moved them by
+// O(|v|^2) and every long step mispredicted by 1e6 times that. (Without split_by_scale the
+// Markowitz count left three joints' qdd basic on the L = 5 chain: there the whole model
+// error of a step was |J n|^2 / 2 over the collocation rows, J n the normal correction's
+// change of the defects, and the (5, 300) chain stalled.) On the quadruped jump the run on to
 // cmc's stopping tests went from 896 in 44 s to 671 in 24 s (`quadruped_jump --solver cmc
 // --threads 2`, against `--retraction orthographic --metric 0 --soc 0`, 2026-12-24); the
 // baselines keep the orthographic retraction (internal::InnerLm).
@@ -161,7 +165,8 @@ class SparseSubproblem {
     }
     ParallelFor(C, threads_, [&](int c) {
       ComponentFrame& F = frames_[At(c)];
-      frame_status_c_[At(c)] = sparse::Linearize(problem_, c, points_[At(c)], tol, &F);
+      frame_status_c_[At(c)] =
+          sparse::Linearize(problem_, c, points_[At(c)], tol, &F, policy_.options().frame);
       // B_c in the problem's units, diag(1/s) B_c: what the cost Jacobians multiply.
       if (F.inv_scale.size() != 0 && F.status != FrameStatus::kEvaluationFailed)
         user_basis_[At(c)] = F.inv_scale.asDiagonal() * F.basis;
@@ -677,6 +682,23 @@ class SparseSubproblem {
     soc_bound_.assign(C, 0);
     soc_dtheta2_.assign(C, 0.0);
   }
+  // The loop's KeepTrial / RestoreTrial (cmc/internal/trust_region_core.hpp): an accepted
+  // step set aside while its second-order correction is tried (correct_accepted_steps).
+  bool KeepTrial() {
+    if (!correct_accepted_ || !soc_enabled_ || !GraphRetraction(policy_)) return false;
+    kept_y_ = y_;
+    kept_theta_ = theta_;
+    kept_normal_ = normal_motion_;
+    kept_use_gauss_newton_ = use_gauss_newton_;
+    return true;
+  }
+  void RestoreTrial() {  // the trial's cost evaluation (costs_y_) is the correction's
+    y_.swap(kept_y_);
+    theta_.swap(kept_theta_);
+    normal_motion_ = kept_normal_;
+    use_gauss_newton_ = kept_use_gauss_newton_;
+  }
+  void set_correct_accepted_steps(bool on) { correct_accepted_ = on; }
   void set_model_metric(bool on) {
     model_metric_ = on;
     metric_ok_.assign(static_cast<std::size_t>(problem_.num_components()), 0);
@@ -857,7 +879,7 @@ class SparseSubproblem {
       const CostLayout& L = cost_layout_[At(k)];
       std::size_t pk = 0;
       for (std::size_t i = 0; i < L.blocks.size(); ++i) {
-        block_terms_[At(L.blocks[i])].push_back({k, static_cast<int>(i), static_cast<int>(i)});
+        block_terms_[At(L.blocks[i])].push_back({k, static_cast<int>(i)});
         for (std::size_t j = i; j < L.blocks.size(); ++j, ++pk)
           pair_terms_[At(L.pairs[pk])].push_back(
               {k, static_cast<int>(i), static_cast<int>(j)});
@@ -963,22 +985,22 @@ class SparseSubproblem {
             w * (J.transpose() * r);
       }
     }
-    const auto term = [&](const Term& t, int i) {
-      const CostLayout& L = cost_layout_[At(t.cost)];
-      return cost_basis_[At(t.cost)].middleCols(L.columns[At(i)], size_[At(L.blocks[At(i)])]);
+    const auto term = [&](int cost, int i) {  // (J B) of cost `cost`, its block i
+      const CostLayout& L = cost_layout_[At(cost)];
+      return cost_basis_[At(cost)].middleCols(L.columns[At(i)], size_[At(L.blocks[At(i)])]);
     };
     ParallelFor(static_cast<int>(pairs_.size()), threads_, [&](int p) {
       for (const Term& t : pair_terms_[At(p)]) {
         Eigen::MatrixXd& P =
             grouped ? group_pairs_[At(group_[At(t.cost)])][At(p)] : pair_values_[At(p)];
-        P.noalias() += term(t, t.i).transpose() * term(t, t.j);
+        P.noalias() += term(t.cost, t.i).transpose() * term(t.cost, t.j);
       }
     });
     ParallelFor(static_cast<int>(size_.size()), threads_, [&](int b) {
-      for (const Term& t : block_terms_[At(b)]) {
+      for (const BlockTerm& t : block_terms_[At(b)]) {
         Eigen::VectorXd& d = grouped ? group_d_[At(group_[At(t.cost)])] : d_;
         d.segment(offset_[At(b)], size_[At(b)]).noalias() +=
-            term(t, t.i).transpose() * costs_.Residual(t.cost);
+            term(t.cost, t.i).transpose() * costs_.Residual(t.cost);
       }
     });
     grad_norm_ = grad_.norm();
@@ -1062,6 +1084,9 @@ class SparseSubproblem {
   struct Term {  // cost `cost`'s product (J B)_i^T (J B)_j, i, j into its CostLayout::blocks
     int cost, i, j;
   };
+  struct BlockTerm {  // cost `cost`'s (J B)_i^T r, i into its CostLayout::blocks
+    int cost, i;
+  };
   struct BlockRef {
     int block;        // row block
     int pair;         // into pairs_
@@ -1096,7 +1121,8 @@ class SparseSubproblem {
   std::vector<std::vector<BlockRef>> column_blocks_;
   std::vector<int> diag_;
   std::vector<Eigen::MatrixXd> cost_basis_;  // J_k B per cost (AssembleModel)
-  std::vector<std::vector<Term>> pair_terms_, block_terms_;
+  std::vector<std::vector<Term>> pair_terms_;
+  std::vector<std::vector<BlockTerm>> block_terms_;
 
   std::vector<int> group_;              // per cost (empty: no groups)
   std::vector<double> group_weight_, group_f_;  // per group: weight, 0.5 |r_g|^2
@@ -1116,6 +1142,10 @@ class SparseSubproblem {
   int num_active_ = 0;
   bool kink_damping_ = true;
   bool model_metric_ = false;
+  bool correct_accepted_ = false;
+  Eigen::VectorXd kept_y_, kept_theta_;
+  double kept_normal_ = 0.0;
+  bool kept_use_gauss_newton_ = false;
   bool soc_enabled_ = false, soc_applied_ = false;
   double soc_lambda_ = -1.0;
   std::vector<Eigen::VectorXd> deviation_;
@@ -1171,6 +1201,13 @@ class LevenbergMarquardt {
   // After a rejected step whose retraction had to put inequalities back on their bounds: the
   // second-order correction (SparseSubproblem::SecondOrderCorrection), with the graph retraction.
   bool second_order_correction = false;
+  // With second_order_correction: a step accepted with a ratio below 0.75 (where the damping
+  // hardly falls) whose retraction restored inequalities is also corrected, and the
+  // corrected trial replaces it when it lowers the cost more (one more step QP, retraction
+  // and cost evaluation when it applies). Where active limits curve on the manifold the
+  // restoring move costs a stiff cost |J_k B dtheta|^2 / 2 that the model does not see, and
+  // the steps that are accepted despite it keep the damping binding.
+  bool correct_accepted_steps = false;
   // The step QP (cmc/sparse/step_qp.hpp). Its active-set iterations are capped at 20 per step:
   // each iterate of the primal method is feasible and lowers the model, so a capped step is
   // still a descent step (the ratio test judges it), and its working set warm-starts the next
@@ -1221,6 +1258,7 @@ class LevenbergMarquardt {
     sub.set_kink_damping(kink_damping);
     sub.set_model_metric(model_metric);
     sub.set_second_order_correction(second_order_correction);
+    sub.set_correct_accepted_steps(correct_accepted_steps);
     Summary out = cmc::internal::RunTrustRegion(options, &sub, &summary, clock, callbacks...);
     out.tangent_dimension = sub.tangent_size();
     return out;

@@ -121,6 +121,17 @@ class VariableReduction {
     return Factor(J, rank_tol, pivot_threshold, natural_);
   }
 
+  /// Pivot classes, one per variable (a column of J; empty, the default: all 0). Among the
+  /// entries the threshold allows, a variable of a lower class becomes basic before any of a
+  /// higher class; within a class the Markowitz rule decides as before. New classes make the
+  /// next Compute search for pivots afresh.
+  void SetPivotClasses(const std::vector<int>& classes) {
+    if (classes == pivot_class_) return;
+    pivot_class_ = classes;
+    replay_ready_ = false;
+  }
+  const std::vector<int>& pivot_classes() const { return pivot_class_; }
+
   ReductionStatus status() const { return status_; }
   bool ok() const { return status_ == ReductionStatus::kOk; }
   /// The constraint found dependent (or non-finite), -1 when ok.
@@ -232,9 +243,12 @@ class VariableReduction {
         if (step_of_[At(i)] >= 0) continue;
         const double a = std::abs(x_[At(i)]);
         if (a < pivot_threshold * largest) continue;
-        if (pivot < 0 || remaining_[At(i)] < remaining_[At(pivot)] ||
-            (remaining_[At(i)] == remaining_[At(pivot)] &&
-             (a > std::abs(x_[At(pivot)]) || (a == std::abs(x_[At(pivot)]) && i < pivot)))) {
+        const int ci = Class(i), cp = pivot < 0 ? 0 : Class(pivot);
+        if (pivot < 0 || ci < cp ||
+            (ci == cp &&
+             (remaining_[At(i)] < remaining_[At(pivot)] ||
+              (remaining_[At(i)] == remaining_[At(pivot)] &&
+               (a > std::abs(x_[At(pivot)]) || (a == std::abs(x_[At(pivot)]) && i < pivot)))))) {
           pivot = i;
         }
       }
@@ -553,6 +567,10 @@ class VariableReduction {
   std::vector<int> l_start_, l_row_, u_start_, u_step_;
   std::vector<double> l_val_, u_val_, u_diag_;
   std::vector<int> pivot_row_, step_of_, nonbasic_, nonbasic_index_, remaining_;
+  std::vector<int> pivot_class_;  // SetPivotClasses; empty: all 0
+  int Class(int i) const {
+    return static_cast<std::size_t>(i) < pivot_class_.size() ? pivot_class_[At(i)] : 0;
+  }
   // Workspace: one dense column with its non-zero pattern.
   std::vector<double> x_;
   std::vector<char> mark_;
