@@ -309,7 +309,10 @@ Summary RunTrustRegion(const TrustRegionOptions& options, Sub* sub, Summary* sum
           measure(&r2, &f_new2, &actual2);
           if (r2.ok() && std::isfinite(f_new2) && predicted2 > RoundOff(f) &&
               actual2 / predicted2 > options.min_ratio && actual2 > actual) {
-            predicted = predicted2, r = r2, f_new = f_new2, actual = actual2;
+            predicted = predicted2;
+            r = r2;
+            f_new = f_new2;
+            actual = actual2;
             rho = actual / predicted;
             corrected = true;
             ++summary->corrected_steps;

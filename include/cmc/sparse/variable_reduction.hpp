@@ -25,7 +25,9 @@
 // (threshold partial pivoting: |L| <= 1 / pivot_threshold, which bounds the growth and keeps
 // J_B well conditioned), the variable that appears in the fewest constraints not yet
 // eliminated wins (a Markowitz count on the original pattern): it spreads the least fill into
-// later columns. Ties go to the larger entry, then to the lower index.
+// later columns. Ties go to the larger entry, then to the lower index. With pivot classes
+// (SetPivotClasses: a class per variable, e.g. by how much the costs weigh it), the lowest
+// class among those entries is taken first, and the Markowitz rule decides within it.
 //
 // Refactorization. A matrix with the previous one's pattern is factored on the previous pivot
 // sequence: its structure (fill included) is computed once per sequence, and the numeric pass
