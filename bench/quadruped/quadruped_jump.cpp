@@ -43,6 +43,7 @@ struct Args {
   double max_cpu_time = 3600.0, function_tolerance = 0.0;
   std::string retraction, stop = "stationarity";  // retraction "": each method's own
   int metric = -1, soc = -1;                       // -1: each method's own
+  int correct_accepted = 0;                        // cmc's LM: correct_accepted_steps
   std::array<int, 4> steps{{20, 10, 20, 20}};
 };
 
@@ -135,6 +136,7 @@ void Configure(const Args& a, cmc::sparse::LevenbergMarquardt* lm) {
   }
   if (a.metric >= 0) lm->model_metric = a.metric == 1;
   if (a.soc >= 0) lm->second_order_correction = a.soc == 1;
+  lm->correct_accepted_steps = a.correct_accepted == 1;
   if (a.step_qp_iterations >= 0) lm->step_qp.max_iterations = a.step_qp_iterations;
   if (a.kink_damping >= 0) lm->kink_damping = a.kink_damping == 1;
 }
@@ -194,7 +196,7 @@ void Usage() {
                "                      [--curvature 0|1] [--kink-damping 0|1]\n"
                "                      [--guess feasible|nearest] [--urdf FILE]\n"
                "                      [--retraction graph|orthographic|metric] [--function-tolerance F]\n"
-               "                      [--metric 0|1] [--soc 0|1]\n"
+               "                      [--metric 0|1] [--soc 0|1] [--correct-accepted 0|1]\n"
                "                      [--stop stationarity|reference] [--step-qp-iterations N]\n"
                "  --guess: each knot's first feasible iterate (default) or its nearest feasible\n"
                "    point\n"
@@ -209,6 +211,8 @@ void Usage() {
                "  --metric, --soc: binding inequalities restored in the model's metric, and\n"
                "    the second-order correction of a rejected step (default: 1 for cmc, 0 for\n"
                "    the baselines)\n"
+               "  --correct-accepted: the correction also of an accepted step with a ratio\n"
+               "    below 0.75 (default 0)\n"
                "  --function-tolerance: cmc stops when a step lowers the cost by at most F\n"
                "    times the cost (default 0: off; the reference's rule is 1e-5)\n"
                "  --max-iter: cmc's LM and IPOPT (the baselines keep the reference's caps)\n"
@@ -246,6 +250,8 @@ bool Parse(int argc, char** argv, Args* a) {
                                a->retraction == "metric";
     else if (k == "--metric") ok = integer(&a->metric) && a->metric <= 1;
     else if (k == "--soc") ok = integer(&a->soc) && a->soc <= 1;
+    else if (k == "--correct-accepted")
+      ok = integer(&a->correct_accepted) && a->correct_accepted <= 1;
     else if (k == "--step-qp-iterations")
       ok = integer(&a->step_qp_iterations);
     else if (k == "--stop")
