@@ -27,7 +27,8 @@ namespace internal {
 
 // The worker threads behind ParallelFor, started on first use and kept for the process: a
 // solve calls ParallelFor a dozen times per step, and starting threads for each call cost more
-// than the work on a small problem (a (5, 10) chain ran 2.2x slower on 2 threads than on 1).
+// than the work on a small problem (bench/parallel_benchmark: 26 us per call of 100 tiny items
+// on 2 threads, 58 us with threads started per call).
 // One job at a time; a second caller that finds the pool busy, or a job's own items calling
 // ParallelFor, run their items on the calling thread (only the speed differs, never a result).
 // An item that throws (a user's functor, bad_alloc) stops the job: the items not yet taken are
