@@ -224,19 +224,8 @@ TEST_CASE("chain: split_by_scale makes every joint's q, qd, qdd tangent coordina
   REQUIRE(c.error.empty());
   const cmc::Problem& p = c.problem;
   const Eigen::VectorXd x = p.initial_point();
-  // The LM's Jacobi scaling: s_j = 1 + |column j of the cost Jacobian|.
-  cmc::CostEvaluation costs;
-  REQUIRE(p.EvaluateCosts(x, &costs, true) == cmc::EvalStatus::kOk);
-  Eigen::VectorXd col2 = Eigen::VectorXd::Zero(x.size());
-  for (int k = 0; k < costs.num_costs(); ++k) {
-    const cmc::FactorInfo& info = p.factor(p.costs()[static_cast<std::size_t>(k)].factor);
-    for (std::size_t b = 0; b < info.variables.size(); ++b) {
-      const auto J = costs.JacobianBlock(k, static_cast<int>(b));
-      col2.segment(p.variable_offset(info.variables[b]), J.cols()) +=
-          J.colwise().squaredNorm().transpose();
-    }
-  }
-  const Eigen::VectorXd inv_scale = (1.0 + col2.array().sqrt()).inverse().matrix();
+  Eigen::VectorXd inv_scale;  // the LM's Jacobi scaling at x
+  REQUIRE(cmc::sparse::LevenbergMarquardt::JacobiScaling(p, x, &inv_scale));
   // Knots 1..8 (knot 0's state is fixed by equalities): how many of the joints' q, qd, qdd
   // coordinates the split leaves basic.
   const auto basic_joint_coordinates = [&](bool split_by_scale) {

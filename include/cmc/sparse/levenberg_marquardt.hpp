@@ -1264,14 +1264,8 @@ class LevenbergMarquardt {
     return out;
   }
 
- private:
-  static BlockQpOptions StepQpDefaults() {
-    BlockQpOptions o;
-    o.max_iterations = 20;
-    return o;
-  }
-
-  /// 1 / s with s_j = 1 + |column j of the cost Jacobian at x| (jacobi_scaling).
+  /// 1 / s with s_j = 1 + |column j of the cost Jacobian at x| (jacobi_scaling): the scaling
+  /// a solve takes at its feasible start (false when a cost fails there).
   static bool JacobiScaling(const Problem& problem, const Eigen::VectorXd& x,
                             Eigen::VectorXd* inv_scale) {
     CostEvaluation costs;
@@ -1287,6 +1281,13 @@ class LevenbergMarquardt {
     }
     *inv_scale = (1.0 + col2.array().sqrt()).inverse().matrix();
     return inv_scale->allFinite();
+  }
+
+ private:
+  static BlockQpOptions StepQpDefaults() {
+    BlockQpOptions o;
+    o.max_iterations = 20;
+    return o;
   }
 
   // x0 finite, every component feasible or projected onto its set (components in parallel).
